@@ -1,0 +1,30 @@
+# Two commands matter on a fresh clone: `make serve` and `make test`.
+# Both create the virtualenv if it is missing.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: install test lint bench-model clean
+
+$(STAMP): pyproject.toml constraints.txt
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	# The local CPU wheel first, so nothing later can pull a CUDA build of torch.
+	$(BIN)/python -m pip install --quiet torch==2.13.0
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+test: lint
+	$(BIN)/python -m pytest
+
+bench-model: $(STAMP)
+	$(BIN)/python -m bench.model_latency
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -1,0 +1,150 @@
+"""Detections to object features (paper eq. object_feature), anchors and the noise protocol.
+
+A frame is what a detector sees in one image: pixel boxes with a category. The model sees
+one 15-dim row per object, anchors first:
+
+    f_i = [xL/W, yT/H, xR/W, yB/H, (xR - xL)/W, (yB - yT)/H, one_hot(category)]
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# Category vocabulary in the paper's (and SPEC's) order; the one-hot index is the position here.
+CATEGORIES: tuple[str, ...] = (
+    "ego_car",
+    "car",
+    "moto",
+    "bicycle",
+    "ped",
+    "lane",
+    "light",
+    "sign",
+    "road",
+)
+CATEGORY_INDEX: dict[str, int] = {name: i for i, name in enumerate(CATEGORIES)}
+NUM_GEOMETRY = 6
+FEATURE_DIM = NUM_GEOMETRY + len(CATEGORIES)  # 15
+
+
+@dataclass(frozen=True)
+class Anchor:
+    """A fixed object the service inserts into every frame (ego car, lane references).
+
+    ``box`` is ``(xL, yT, xR, yB)`` in normalised image coordinates, so one anchor set serves
+    every resolution.
+    """
+
+    name: str
+    category: str
+    box: tuple[float, float, float, float]
+
+
+def default_anchors() -> tuple[Anchor, ...]:
+    """RS2G's anchors on a 1280x720 image, normalised: ego (540,620,740,720), lanes L/M/R."""
+    return (
+        Anchor("ego", "ego_car", (540 / 1280, 620 / 720, 740 / 1280, 720 / 720)),
+        Anchor("lane_left", "lane", (0.0, 0.0, 0.0, 0.0)),
+        Anchor("lane_middle", "lane", (0.5, 0.0, 0.5, 0.0)),
+        Anchor("lane_right", "lane", (1.0, 0.0, 1.0, 0.0)),
+    )
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One detected object: ``bbox`` is ``(xL, yT, xR, yB)`` in pixels of its image."""
+
+    category: str
+    bbox: tuple[float, float, float, float]
+    track_id: int | None = None
+    score: float | None = None
+
+
+@dataclass
+class Frame:
+    """One image's detections. ``width``/``height`` are the image size in pixels."""
+
+    width: int
+    height: int
+    detections: list[Detection] = field(default_factory=list)
+    frame_index: int = 0
+    timestamp: float | None = None
+
+
+class FeatureError(ValueError):
+    """A detection that cannot be turned into a feature row (unknown category, bad box)."""
+
+
+def one_hot(category: str) -> np.ndarray:
+    """The 9-dim one-hot vector of ``category``; raises :class:`FeatureError` if unknown."""
+    if category not in CATEGORY_INDEX:
+        raise FeatureError(f"unknown category {category!r}; expected one of {list(CATEGORIES)}")
+    vec = np.zeros(len(CATEGORIES), dtype=np.float32)
+    vec[CATEGORY_INDEX[category]] = 1.0
+    return vec
+
+
+def geometry(boxes: np.ndarray) -> np.ndarray:
+    """Normalised boxes (M, 4) -> the six geometric features (M, 6): corners, width, height."""
+    boxes = np.asarray(boxes, dtype=np.float32)
+    wh = boxes[:, 2:4] - boxes[:, 0:2]  # (M, 2)
+    return np.concatenate([boxes, wh], axis=1)
+
+
+def frame_features(frame: Frame, anchors: Sequence[Anchor]) -> np.ndarray:
+    """Features of one frame, anchors first.
+
+    Args:
+        frame (Frame): the detections, boxes in pixels of ``frame.width`` x ``frame.height``.
+        anchors (Sequence[Anchor]): objects inserted before the detections.
+
+    Returns:
+        ``float32`` array of shape ``(len(anchors) + len(frame.detections), 15)``.
+    """
+    if frame.width <= 0 or frame.height <= 0:
+        raise FeatureError(f"image size must be positive, got {frame.width}x{frame.height}")
+    scale = np.array([frame.width, frame.height, frame.width, frame.height], dtype=np.float64)
+    det_boxes = np.array([d.bbox for d in frame.detections], dtype=np.float64).reshape(-1, 4)
+    boxes = np.concatenate(
+        [np.array([a.box for a in anchors], dtype=np.float64).reshape(-1, 4), det_boxes / scale]
+    )
+    categories = [a.category for a in anchors] + [d.category for d in frame.detections]
+    onehots = np.stack([one_hot(c) for c in categories]) if categories else np.zeros((0, 9))
+    return np.concatenate([geometry(boxes), onehots.astype(np.float32)], axis=1)
+
+
+def add_box_noise(
+    features: np.ndarray,
+    sigma: float,
+    rng: np.random.Generator,
+    mask: np.ndarray | None = None,
+) -> np.ndarray:
+    """The robustness protocol of paper App. D: Gaussian noise on the four box coordinates.
+
+    .. math::
+        \\tilde{x} = \\mathrm{clip}(x + \\epsilon, 0, 1), \\quad \\epsilon \\sim N(0, \\sigma^2)
+
+    where :math:`x` is the normalised ``[xL, yT, xR, yB]``; width and height are recomputed
+    from the perturbed corners and the one-hot part is untouched.
+
+    Args:
+        features (np.ndarray): object features of shape ``(..., 15)``.
+        sigma (float): noise standard deviation in normalised units.
+        rng (np.random.Generator): the source of noise (seed it for reproducible tables).
+        mask (np.ndarray, optional): boolean ``(...)``; only rows where it is true are
+            perturbed, e.g. detections but not anchors or padding (default: all rows).
+
+    Returns:
+        A new array of the same shape and dtype.
+    """
+    out = np.array(features, copy=True)
+    if sigma <= 0:
+        return out
+    noisy = np.clip(out[..., :4] + rng.normal(0.0, sigma, size=out[..., :4].shape), 0.0, 1.0)
+    noisy_geom = geometry(noisy.reshape(-1, 4)).reshape(*out.shape[:-1], NUM_GEOMETRY)
+    keep = np.ones(out.shape[:-1], dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    out[..., :NUM_GEOMETRY] = np.where(keep[..., None], noisy_geom, out[..., :NUM_GEOMETRY])
+    return out
