@@ -95,7 +95,9 @@ class CurveConfig:
                 f"graph_builder must be one of {GRAPH_BUILDERS}, got {self.graph_builder!r}"
             )
         if self.graph_builder != "curve" and not (self.use_intervention and self.use_uncertainty):
-            raise ValueError("the intervention/uncertainty ablations apply to graph_builder='curve'")
+            raise ValueError(
+                "the intervention/uncertainty ablations apply to graph_builder='curve'"
+            )
         positive = ("window", "node_latent_dim", "encoder_hidden", "num_relations", "gcn_hidden")
         for name in (*positive, "gcn_layers", "num_prototypes", "top_k", "mc_samples"):
             if getattr(self, name) < 1:

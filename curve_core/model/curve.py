@@ -1,0 +1,248 @@
+"""CURVE: the whole per-frame pipeline and the temporal head, composed from the stage modules.
+
+Per frame (SPEC §2, steps 1-7): node posteriors -> relation posteriors -> uncertainty gate and
+prototype intervention -> scores and Top-K ∪ tau pruning -> uncertainty-weighted RGCN -> SAGPool
+and mean readout. Over frames (steps 8-9): LSTM-attention and the aleatoric head.
+
+The two halves are public separately, so a service can cache each frame's encoding and re-run
+only the cheap temporal step when a new frame arrives:
+
+    enc = model.encode_frames(x, node_mask)          # (F, N, 15) -> FrameEncoding
+    pred = model.temporal(embeddings, frame_mask)    # (B, T, D) -> Prediction
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from curve_core.config import CurveConfig
+from curve_core.losses import (
+    LossTerms,
+    aleatoric_cross_entropy,
+    gaussian_kl,
+    prototype_diversity,
+    uncertainty_calibration,
+)
+from curve_core.model.graph_builders import NUM_RULE_RELATIONS, dense_relations, rule_relations
+from curve_core.model.intervention import PrototypeIntervention, UncertaintyGate, relation_sigma
+from curve_core.model.node_encoder import VariationalNodeEncoder, reparameterise
+from curve_core.model.outputs import CurveOutput, FrameEncoding, Posteriors, Prediction
+from curve_core.model.pooling import SAGPoolReadout
+from curve_core.model.relation_encoder import VariationalRelationEncoder
+from curve_core.model.rgcn import RelationalGraphConv
+from curve_core.model.structure import (
+    EdgeScorer,
+    mean_weights,
+    normalise_incoming,
+    pair_mask,
+    prune_topk_threshold,
+)
+from curve_core.model.temporal import AleatoricHead, TemporalAttention, predictive_uncertainty
+
+
+def rgcn_relations(config: CurveConfig) -> int:
+    """Edge types the RGCN sees: one for the dense graph, the rule vocabulary, or |R|."""
+    if config.graph_builder == "dense":
+        return 1
+    if config.graph_builder == "rule":
+        return NUM_RULE_RELATIONS
+    return config.num_relations
+
+
+@dataclass
+class _Graph:
+    relations: Tensor  # (F, N, N, R) bool
+    weight: Tensor  # (F, N, N, R)
+    score: Tensor  # (F, N, N)
+    sigma: Tensor  # (F, N, N)
+    rel_mu: Tensor | None = None  # (F, N, N, R)
+    rel_logvar: Tensor | None = None  # (F, N, N, R)
+
+
+class CurveModel(nn.Module):
+    """CURVE and the baselines that share its features, RGCN, pooling and temporal head.
+
+    Args:
+        config (CurveConfig): the architecture; ``config.graph_builder`` picks the variant.
+
+    Shapes:
+        - :meth:`encode_frames`: ``x (F, N, 15)``, ``node_mask (F, N)`` -> :class:`FrameEncoding`
+        - :meth:`temporal`: ``embeddings (B, T, D)``, ``frame_mask (B, T)`` -> :class:`Prediction`
+        - :meth:`forward`: ``x (B, T, N, 15)``, ``node_mask (B, T, N)``, ``frame_mask (B, T)``,
+          ``target (B,)`` optional -> ``(CurveOutput, LossTerms | None)``
+    """
+
+    def __init__(self, config: CurveConfig) -> None:
+        super().__init__()
+        config.validate()
+        self.config = c = config
+        learned = c.graph_builder in ("curve", "rs2g")
+        self.node_encoder = VariationalNodeEncoder(
+            c.feature_dim, c.encoder_hidden, c.node_latent_dim, c.variational
+        )
+        self.relation_encoder = (
+            VariationalRelationEncoder(
+                c.node_latent_dim, c.encoder_hidden, c.num_relations, c.variational
+            )
+            if learned
+            else None
+        )
+        self.scorer = EdgeScorer(c.num_relations, c.score_hidden) if learned else None
+        intervene = c.graph_builder == "curve" and c.use_intervention
+        self.intervention = (
+            PrototypeIntervention(c.num_relations, c.num_prototypes, c.attention_dim)
+            if intervene
+            else None
+        )
+        self.gate = UncertaintyGate(c.gate_hidden) if intervene and c.use_uncertainty else None
+        r = rgcn_relations(c)
+        widths = [c.node_latent_dim] + [c.gcn_hidden] * c.gcn_layers
+        # A ModuleList, so the convolutions are trained and saved (RS2G kept them in a list).
+        self.convs = nn.ModuleList(
+            RelationalGraphConv(w_in, w_out, r) for w_in, w_out in itertools.pairwise(widths)
+        )
+        self.dropout = nn.Dropout(c.dropout)
+        self.pool = SAGPoolReadout(c.gcn_hidden, r, c.pool_ratio)
+        self.temporal_module = TemporalAttention(c.gcn_hidden, c.temporal_in, c.lstm_hidden)
+        self.head = AleatoricHead(c.lstm_hidden, c.head_hidden, 2, c.dropout)
+
+    # ------------------------------------------------------------------ public API
+    @property
+    def embedding_dim(self) -> int:
+        return self.config.gcn_hidden
+
+    def encode_frames(self, x: Tensor, node_mask: Tensor) -> FrameEncoding:
+        """Encode frames independently into graph embeddings and their kept edges."""
+        return self._encode(x, node_mask)[0]
+
+    def temporal(self, embeddings: Tensor, frame_mask: Tensor) -> Prediction:
+        """Sequence prediction from per-frame embeddings (valid frames left-aligned)."""
+        logits_mu, logits_logvar = self.head(self.temporal_module(embeddings, frame_mask))
+        return Prediction(
+            probability=torch.softmax(logits_mu, dim=-1)[:, 1],
+            uncertainty=predictive_uncertainty(logits_logvar),
+            logits_mu=logits_mu,
+            logits_logvar=logits_logvar,
+        )
+
+    def forward(
+        self, x: Tensor, node_mask: Tensor, frame_mask: Tensor, target: Tensor | None = None
+    ) -> tuple[CurveOutput, LossTerms | None]:
+        b, t = frame_mask.shape
+        frames, posteriors = self._encode(x[frame_mask], node_mask[frame_mask])  # F = valid
+        embeddings = frames.embedding.new_zeros(b, t, self.embedding_dim)
+        embeddings[frame_mask] = frames.embedding  # (B, T, D)
+        prediction = self.temporal(embeddings, frame_mask)
+        output = CurveOutput(prediction=prediction, frames=frames, embeddings=embeddings)
+        loss = None if target is None else self.loss(prediction, posteriors, target)
+        return output, loss
+
+    def loss(
+        self, prediction: Prediction, posteriors: Posteriors | None, target: Tensor
+    ) -> LossTerms:
+        """The composite objective of App. C (baselines: the same head losses, no KL/div)."""
+        c = self.config
+        mu, logvar = prediction.logits_mu, prediction.logits_logvar
+        noise = torch.randn((c.mc_samples, *mu.shape), dtype=mu.dtype, device=mu.device)
+        pred = aleatoric_cross_entropy(mu, logvar, target, noise)
+        unc = uncertainty_calibration(mu, logvar, target, c.unc_margin, c.unc_min)
+        zero = mu.new_zeros(())
+        div = prototype_diversity(self.intervention.C) if self.intervention is not None else zero
+        kl = zero
+        if posteriors is not None:
+            kl = gaussian_kl(posteriors.node_mu, posteriors.node_logvar, posteriors.node_mask)
+            kl = kl + gaussian_kl(posteriors.rel_mu, posteriors.rel_logvar, posteriors.pair_mask)
+        total = pred + c.lambda_unc * unc + c.lambda_div * div + c.lambda_kl * kl
+        return LossTerms(total=total, pred=pred, unc=unc, div=div, kl=kl)
+
+    # ------------------------------------------------------------------ internals
+    def _encode(self, x: Tensor, node_mask: Tensor) -> tuple[FrameEncoding, Posteriors | None]:
+        sample = self.training
+        node_mu, node_logvar = self.node_encoder(x)  # (F, N, D)
+        z = reparameterise(node_mu, node_logvar, sample)
+        pairs = pair_mask(node_mask)  # (F, N, N)
+        graph = self._build_graph(x, z, node_mask, pairs, sample)
+        h = z
+        for conv in self.convs:
+            h = self.dropout(torch.relu(conv(h, graph.weight)))  # (F, N, H)
+        embedding, pooled = self.pool(h, graph.weight, node_mask)  # (F, H), (F, N)
+        encoding = FrameEncoding(
+            embedding=embedding,
+            relations=graph.relations,
+            weight=graph.weight,
+            score=graph.score,
+            sigma=graph.sigma,
+            pooled=pooled,
+            node_mask=node_mask,
+        )
+        posteriors = None
+        if node_logvar is not None and graph.rel_logvar is not None:
+            posteriors = Posteriors(
+                node_mu, node_logvar, node_mask, graph.rel_mu, graph.rel_logvar, pairs
+            )
+        return encoding, posteriors
+
+    def _build_graph(
+        self, x: Tensor, z: Tensor, node_mask: Tensor, pairs: Tensor, sample: bool
+    ) -> _Graph:
+        builder = self.config.graph_builder
+        if builder in ("dense", "rule"):
+            relations = (
+                dense_relations(node_mask) if builder == "dense" else rule_relations(x, node_mask)
+            )
+            return _Graph(
+                relations=relations,
+                weight=mean_weights(relations),
+                score=relations.any(dim=-1).to(x.dtype),
+                sigma=torch.zeros_like(pairs, dtype=x.dtype),
+            )
+        if builder == "rs2g":
+            return self._rs2g_graph(z, pairs)
+        return self._curve_graph(z, pairs, sample)
+
+    def _rs2g_graph(self, z: Tensor, pairs: Tensor) -> _Graph:
+        mu_ij, _ = self.relation_encoder(z)  # (F, N, N, R)
+        s_ij = self.scorer(mu_ij)  # (F, N, N)
+        keep = pairs & (s_ij > self.config.rs2g_threshold)
+        # Confidence-weighted messages, so the edge encoder is trained (RS2G's edge encoder got
+        # no gradient).
+        return self._typed(
+            mu_ij, keep, normalise_incoming(s_ij, keep), s_ij, torch.zeros_like(s_ij)
+        )
+
+    def _curve_graph(self, z: Tensor, pairs: Tensor, sample: bool) -> _Graph:
+        c = self.config
+        mu_ij, logvar_ij = self.relation_encoder(z)  # (F, N, N, R)
+        sigma_ij = relation_sigma(logvar_ij)  # (F, N, N)
+        mu_tilde = mu_ij
+        if self.intervention is not None:
+            # Without the uncertainty path the correction is applied ungated (alpha = 1).
+            alpha_ij = self.gate(sigma_ij) if self.gate is not None else torch.ones_like(sigma_ij)
+            mu_tilde, _ = self.intervention(mu_ij, alpha_ij)  # (F, N, N, R)
+        z_tilde = reparameterise(mu_tilde, logvar_ij, sample)  # rectified sample; mean at eval
+        s_ij = self.scorer(z_tilde)  # (F, N, N)
+        if c.use_uncertainty:
+            keep = prune_topk_threshold(s_ij, pairs, c.top_k, c.tau)
+            raw = s_ij / (sigma_ij + c.weight_eps)  # w_ij ∝ 1 / (sigma_ij + eps), times score
+        else:
+            keep, raw = pairs, s_ij
+        graph = self._typed(mu_tilde, keep, normalise_incoming(raw, keep), s_ij, sigma_ij)
+        graph.rel_mu, graph.rel_logvar = mu_ij, logvar_ij
+        return graph
+
+    def _typed(
+        self, mu: Tensor, keep: Tensor, weight: Tensor, score: Tensor, sigma: Tensor
+    ) -> _Graph:
+        """Type each kept edge by the argmax channel of its (rectified) mean (SPEC step 2)."""
+        onehot = F.one_hot(mu.argmax(dim=-1), self.config.num_relations).bool()  # (F,N,N,R)
+        relations = onehot & keep.unsqueeze(-1)
+        return _Graph(relations, weight.unsqueeze(-1) * relations, score, sigma)
+
+    def extra_repr(self) -> str:
+        c = self.config
+        return f"graph_builder={c.graph_builder!r}, top_k={c.top_k}, tau={c.tau}"

@@ -1,0 +1,128 @@
+"""Typed outputs of the model: per-frame graphs and the sequence prediction."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+
+@dataclass(frozen=True)
+class Edge:
+    """One kept, typed edge from ``source`` to ``target`` (node indices, anchors first)."""
+
+    source: int
+    target: int
+    type: int
+    score: float
+    sigma: float
+    weight: float
+
+
+@dataclass
+class FrameEncoding:
+    """What :meth:`CurveModel.encode_frames` returns for ``F`` frames of up to ``N`` nodes.
+
+    Attributes:
+        embedding: graph embedding :math:`g_t`, ``(F, D)``.
+        relations: kept typed edges, boolean ``(F, N, N, R)``; ``[f, i, j, r]`` is an edge of
+            type ``r`` from ``i`` to ``j``.
+        weight: message weight of each typed edge, ``(F, N, N, R)``, zero where absent.
+        score: relation confidence :math:`s_{ij}`, ``(F, N, N)`` (1 for rule/dense graphs).
+        sigma: relation uncertainty :math:`\\sigma_{ij}`, ``(F, N, N)`` (0 where not modelled).
+        pooled: nodes kept by SAGPool, boolean ``(F, N)``.
+        node_mask: real nodes, boolean ``(F, N)``.
+    """
+
+    embedding: Tensor
+    relations: Tensor
+    weight: Tensor
+    score: Tensor
+    sigma: Tensor
+    pooled: Tensor
+    node_mask: Tensor
+
+    def __len__(self) -> int:
+        return self.embedding.shape[0]
+
+    def num_edges(self) -> Tensor:
+        """Typed edges per frame, ``(F,)``."""
+        return self.relations.sum(dim=(-3, -2, -1))
+
+    def num_nodes(self) -> Tensor:
+        """Real nodes per frame, ``(F,)``."""
+        return self.node_mask.sum(dim=-1)
+
+    def edges(self, frame: int) -> list[Edge]:
+        """The kept edges of one frame as plain Python values, ordered by (source, target, type)."""
+        idx = self.relations[frame].nonzero().tolist()  # (E, 3)
+        if not idx:
+            return []
+        src, dst, typ = (torch.tensor(col) for col in zip(*idx, strict=True))
+        score = self.score[frame, src, dst].tolist()
+        sigma = self.sigma[frame, src, dst].tolist()
+        weight = self.weight[frame, src, dst, typ].tolist()
+        return [
+            Edge(int(i), int(j), int(r), s, u, w)
+            for (i, j, r), s, u, w in zip(idx, score, sigma, weight, strict=True)
+        ]
+
+    def frame(self, frame: int) -> FrameEncoding:
+        """One frame as an ``F = 1`` encoding, trimmed to its real nodes (for caching)."""
+        n = int(self.node_mask[frame].sum())
+        return FrameEncoding(
+            embedding=self.embedding[frame : frame + 1],
+            relations=self.relations[frame : frame + 1, :n, :n],
+            weight=self.weight[frame : frame + 1, :n, :n],
+            score=self.score[frame : frame + 1, :n, :n],
+            sigma=self.sigma[frame : frame + 1, :n, :n],
+            pooled=self.pooled[frame : frame + 1, :n],
+            node_mask=self.node_mask[frame : frame + 1, :n],
+        )
+
+
+@dataclass
+class Prediction:
+    """Sequence-level output of :meth:`CurveModel.temporal`.
+
+    Attributes:
+        probability: collision probability ``softmax(logits_mu)[:, 1]``, ``(B,)``.
+        uncertainty: mean over classes of ``exp(logits_logvar / 2)``, ``(B,)``.
+        logits_mu: class-logit means, ``(B, 2)``.
+        logits_logvar: class-logit log-variances, ``(B, 2)``.
+    """
+
+    probability: Tensor
+    uncertainty: Tensor
+    logits_mu: Tensor
+    logits_logvar: Tensor
+
+
+@dataclass
+class Posteriors:
+    """Variational posteriors of one forward pass, for the KL term (``None`` if deterministic).
+
+    ``node_mu``/``node_logvar`` are ``(F, N, D)`` with ``node_mask (F, N)``;
+    ``rel_mu``/``rel_logvar`` are ``(F, N, N, R)`` with ``pair_mask (F, N, N)``.
+    """
+
+    node_mu: Tensor
+    node_logvar: Tensor
+    node_mask: Tensor
+    rel_mu: Tensor
+    rel_logvar: Tensor
+    pair_mask: Tensor
+
+
+@dataclass
+class CurveOutput:
+    """Whole-sequence output of :meth:`CurveModel.forward`.
+
+    ``frames`` holds the encodings of the valid frames only, in ``frame_mask`` order
+    (sequence-major), and ``embeddings`` the same embeddings scattered to ``(B, T, D)``.
+    """
+
+    prediction: Prediction
+    frames: FrameEncoding
+    embeddings: Tensor

@@ -1,0 +1,87 @@
+"""Stage 5: relation scoring, Top-K ∪ threshold pruning and kept-edge weights (App. B.4)."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+
+class EdgeScorer(nn.Module):
+    """Relation confidence :math:`s_{ij} = f_{score}(\\tilde{\\mu}_{ij}) \\in (0, 1)` (App. B.4).
+
+    :math:`f_{score}` is a two-layer MLP with a sigmoid output, so the global threshold
+    :math:`\\tau` and RS2G's confidence thresholds (0.25, 0.6) live on one scale.
+
+    Args:
+        num_relations (int): :math:`|R|`, size of the input embedding.
+        hidden (int): hidden width.
+
+    Shapes:
+        - input: ``(..., R)``
+        - output: ``(...)``
+    """
+
+    def __init__(self, num_relations: int, hidden: int) -> None:
+        super().__init__()
+        self.num_relations, self.hidden = num_relations, hidden
+        self.net = nn.Sequential(nn.Linear(num_relations, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+
+    def forward(self, mu_tilde: Tensor) -> Tensor:
+        return torch.sigmoid(self.net(mu_tilde)).squeeze(-1)
+
+    def __repr__(self) -> str:
+        return f"{self.__class__.__name__}({self.num_relations}, hidden={self.hidden})"
+
+
+def pair_mask(node_mask: Tensor) -> Tensor:
+    """Ordered pairs of real nodes without self pairs: ``(F, N) -> (F, N, N)``."""
+    n = node_mask.shape[-1]
+    eye = torch.eye(n, dtype=torch.bool, device=node_mask.device)
+    return node_mask.unsqueeze(-1) & node_mask.unsqueeze(-2) & ~eye  # (F, N, N)
+
+
+def prune_topk_threshold(score: Tensor, pairs: Tensor, k: int, tau: float) -> Tensor:
+    """The sparse edge set of App. B.4: each node's Top-K out-edges, union every edge above tau.
+
+    .. math::
+        R_{sparse} = \\{(i, j) \\mid j \\in \\mathrm{TopK}(\\{s_{ij}\\}_{j \\ne i}, K)\\}
+        \\cup \\{(i, j) \\mid s_{ij} > \\tau\\}
+
+    Args:
+        score (Tensor): :math:`s_{ij}`, ``(F, N, N)``, row ``i`` holds node ``i``'s out-edges.
+        pairs (Tensor): boolean candidate pairs ``(F, N, N)`` (real nodes, no self pairs).
+        k (int): per-node budget; a node with fewer candidates keeps them all.
+        tau (float): global threshold.
+
+    Returns:
+        Boolean kept edges ``(F, N, N)``, always a subset of ``pairs``.
+    """
+    n = score.shape[-1]
+    k = min(k, max(n - 1, 0))
+    keep = pairs & (score > tau)
+    if k > 0:
+        masked = score.masked_fill(~pairs, float("-inf"))
+        top = masked.topk(k, dim=-1).indices  # (F, N, k)
+        in_top = torch.zeros_like(pairs).scatter_(-1, top, True)  # (F, N, N)
+        keep = keep | (in_top & pairs)
+    return keep
+
+
+def normalise_incoming(raw: Tensor, keep: Tensor) -> Tensor:
+    """Per-target normalisation of kept-edge weights: sum over sources ``i`` of ``[f, i, j]`` is 1.
+
+    Shapes: ``raw (F, N, N)``, ``keep (F, N, N)`` -> ``(F, N, N)``, zero off ``keep``.
+    """
+    kept = raw * keep
+    total = kept.sum(dim=-2, keepdim=True)  # (F, 1, N)
+    return kept / total.clamp_min(torch.finfo(raw.dtype).tiny)
+
+
+def mean_weights(relations: Tensor) -> Tensor:
+    """RGCN's 1/c_{j,r} normalisation: each typed edge weighs 1 / (edges of its type into j).
+
+    Shapes: ``relations (F, N, N, R)`` boolean -> ``(F, N, N, R)`` float.
+    """
+    rel = relations.float()
+    count = rel.sum(dim=-3, keepdim=True)  # (F, 1, N, R)
+    return rel / count.clamp_min(1.0)
