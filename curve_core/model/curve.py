@@ -17,7 +17,6 @@ import itertools
 from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 
 from curve_core.config import CurveConfig
@@ -34,7 +33,7 @@ from curve_core.model.node_encoder import VariationalNodeEncoder, reparameterise
 from curve_core.model.outputs import CurveOutput, FrameEncoding, Posteriors, Prediction
 from curve_core.model.pooling import SAGPoolReadout
 from curve_core.model.relation_encoder import VariationalRelationEncoder
-from curve_core.model.rgcn import RelationalGraphConv
+from curve_core.model.rgcn import RelationalGraphConv, incoming_matrix
 from curve_core.model.structure import (
     EdgeScorer,
     mean_weights,
@@ -167,10 +166,13 @@ class CurveModel(nn.Module):
         z = reparameterise(node_mu, node_logvar, sample)
         pairs = pair_mask(node_mask)  # (F, N, N)
         graph = self._build_graph(x, z, node_mask, pairs, sample)
+        incoming = incoming_matrix(graph.weight)  # (F, N, N * R)
         h = z
         for conv in self.convs:
-            h = self.dropout(torch.relu(conv(h, graph.weight)))  # (F, N, H)
-        embedding, pooled = self.pool(h, graph.weight, node_mask)  # (F, H), (F, N)
+            h = torch.relu(conv(h, incoming))  # (F, N, H)
+            if self.training:
+                h = self.dropout(h)
+        embedding, pooled = self.pool(h, incoming, node_mask)  # (F, H), (F, N)
         encoding = FrameEncoding(
             embedding=embedding,
             relations=graph.relations,
@@ -239,8 +241,8 @@ class CurveModel(nn.Module):
         self, mu: Tensor, keep: Tensor, weight: Tensor, score: Tensor, sigma: Tensor
     ) -> _Graph:
         """Type each kept edge by the argmax channel of its (rectified) mean (SPEC step 2)."""
-        onehot = F.one_hot(mu.argmax(dim=-1), self.config.num_relations).bool()  # (F,N,N,R)
-        relations = onehot & keep.unsqueeze(-1)
+        channels = torch.arange(mu.shape[-1], device=mu.device)
+        relations = (mu.argmax(dim=-1, keepdim=True) == channels) & keep.unsqueeze(-1)  # (F,N,N,R)
         return _Graph(relations, weight.unsqueeze(-1) * relations, score, sigma)
 
     def extra_repr(self) -> str:

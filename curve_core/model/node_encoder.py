@@ -26,11 +26,12 @@ class VariationalNodeEncoder(nn.Module):
         hidden (int): trunk width.
         latent (int): size of :math:`z_i`.
         variational (bool, optional): emit a log-variance head; a deterministic encoder
-            (baselines) returns ``logvar=None`` (default: ``True``).
+            (baselines) returns ``logvar=None`` (default: ``True``). At inference
+            :math:`z_i = \\mu_i` and only the KL term needs the variance, so eval mode skips it.
 
     Shapes:
         - input: features ``(F, N, in_dim)``
-        - output: ``mu (F, N, latent)``, ``logvar (F, N, latent)`` or ``None``
+        - output: ``mu (F, N, latent)``, ``logvar (F, N, latent)`` (training) or ``None``
     """
 
     def __init__(self, in_dim: int, hidden: int, latent: int, variational: bool = True) -> None:
@@ -56,7 +57,8 @@ class VariationalNodeEncoder(nn.Module):
 
     def forward(self, f: Tensor) -> tuple[Tensor, Tensor | None]:
         h = self.trunk(f)
-        return self.mu(h), (self.logvar(h) if self.logvar is not None else None)
+        logvar = self.logvar(h) if self.logvar is not None and self.training else None
+        return self.mu(h), logvar
 
     def __repr__(self) -> str:
         return (

@@ -13,13 +13,11 @@ def topk_nodes(score: Tensor, node_mask: Tensor, ratio: float) -> Tensor:
 
     Shapes: ``score (F, N)``, ``node_mask (F, N)`` -> boolean ``(F, N)``.
     """
-    n_real = node_mask.sum(dim=-1)  # (F,)
-    k = torch.ceil(ratio * n_real.to(score.dtype)).long()  # (F,)
+    k = torch.ceil(ratio * node_mask.sum(dim=-1, keepdim=True))  # (F, 1)
     masked = score.masked_fill(~node_mask, float("-inf"))
     order = masked.argsort(dim=-1, descending=True, stable=True)  # (F, N)
-    positions = torch.arange(score.shape[-1], device=score.device).expand_as(order)
-    rank = torch.empty_like(order).scatter_(-1, order, positions)  # (F, N)
-    return (rank < k.unsqueeze(-1)) & node_mask
+    rank = order.argsort(dim=-1)  # (F, N): position of each node in the ranking
+    return (rank < k) & node_mask
 
 
 class SAGPoolReadout(nn.Module):
@@ -38,7 +36,8 @@ class SAGPoolReadout(nn.Module):
         ratio (float): fraction of nodes kept (paper: 0.5).
 
     Shapes:
-        - input: ``h (F, N, C)``, ``adjacency (F, N, N, R)``, ``node_mask (F, N)``
+        - input: ``h (F, N, C)``, ``incoming (F, N, N * R)`` (see
+          :func:`~curve_core.model.rgcn.incoming_matrix`), ``node_mask (F, N)``
         - output: ``g (F, C)``, kept nodes ``(F, N)`` boolean
     """
 
@@ -49,8 +48,8 @@ class SAGPoolReadout(nn.Module):
         self.channels, self.ratio = channels, ratio
         self.score = RelationalGraphConv(channels, 1, num_relations)
 
-    def forward(self, h: Tensor, adjacency: Tensor, node_mask: Tensor) -> tuple[Tensor, Tensor]:
-        y = self.score(h, adjacency).squeeze(-1)  # (F, N)
+    def forward(self, h: Tensor, incoming: Tensor, node_mask: Tensor) -> tuple[Tensor, Tensor]:
+        y = self.score(h, incoming).squeeze(-1)  # (F, N)
         kept = topk_nodes(y, node_mask, self.ratio)  # (F, N)
         gated = h * torch.tanh(y).unsqueeze(-1) * kept.unsqueeze(-1)  # (F, N, C)
         g = gated.sum(dim=-2) / kept.sum(dim=-1, keepdim=True).clamp_min(1)  # (F, C)

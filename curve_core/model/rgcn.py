@@ -8,6 +8,16 @@ import torch
 from torch import Tensor, nn
 
 
+def incoming_matrix(adjacency: Tensor) -> Tensor:
+    """Typed adjacency to the per-target layout the convolution multiplies with.
+
+    Shapes: ``(F, N, N, R)`` with ``[f, i, j, r]`` (source ``i``, target ``j``) ->
+    ``(F, N, N * R)`` with ``[f, j, i * R + r]``. Computed once per graph and shared by layers.
+    """
+    f, n, _, r = adjacency.shape
+    return adjacency.transpose(1, 2).reshape(f, n, n * r)
+
+
 class RelationalGraphConv(nn.Module):
     """Relational graph convolution with per-edge weights on a dense typed adjacency.
 
@@ -28,8 +38,8 @@ class RelationalGraphConv(nn.Module):
         bias (bool, optional): learn an additive bias (default: ``True``).
 
     Shapes:
-        - input: ``x (F, N, in_channels)``, ``adjacency (F, N, N, R)`` (``[f, i, j, r]``: the
-          weight of the type-``r`` edge from source ``i`` to target ``j``)
+        - input: ``x (F, N, in_channels)``, ``incoming (F, N, N * R)``: the typed adjacency
+          :math:`a_{ij,r}` in the layout of :func:`incoming_matrix`
         - output: ``(F, N, out_channels)``
     """
 
@@ -39,7 +49,8 @@ class RelationalGraphConv(nn.Module):
         super().__init__()
         self.in_channels, self.out_channels = in_channels, out_channels
         self.num_relations = num_relations
-        self.weight = nn.Parameter(torch.empty(num_relations, in_channels, out_channels))
+        # Stored (in, R, out) so all relations transform in one matmul; PyG's is (R, in, out).
+        self.weight = nn.Parameter(torch.empty(in_channels, num_relations, out_channels))
         self.root = nn.Parameter(torch.empty(in_channels, out_channels))
         self.bias = nn.Parameter(torch.empty(out_channels)) if bias else None
         self.reset_parameters()
@@ -51,13 +62,10 @@ class RelationalGraphConv(nn.Module):
         if self.bias is not None:
             nn.init.zeros_(self.bias)
 
-    def forward(self, x: Tensor, adjacency: Tensor) -> Tensor:
-        if self.num_relations == 1:
-            messages = adjacency[..., 0].transpose(-1, -2) @ x @ self.weight[0]  # (F, N, out)
-        else:
-            gathered = torch.einsum("fijr,fid->fjrd", adjacency, x)  # (F, N, R, in)
-            messages = torch.einsum("fjrd,rde->fje", gathered, self.weight)  # (F, N, out)
-        out = messages + x @ self.root
+    def forward(self, x: Tensor, incoming: Tensor) -> Tensor:
+        f, n, _ = x.shape
+        transformed = (x @ self.weight.flatten(1)).reshape(f, n * self.num_relations, -1)
+        out = incoming @ transformed + x @ self.root  # (F, N, out)
         return out + self.bias if self.bias is not None else out
 
     def __repr__(self) -> str:

@@ -72,7 +72,7 @@ def normalise_incoming(raw: Tensor, keep: Tensor) -> Tensor:
 
     Shapes: ``raw (F, N, N)``, ``keep (F, N, N)`` -> ``(F, N, N)``, zero off ``keep``.
     """
-    kept = raw * keep
+    kept = torch.where(keep, raw, 0.0)
     total = kept.sum(dim=-2, keepdim=True)  # (F, 1, N)
     return kept / total.clamp_min(torch.finfo(raw.dtype).tiny)
 
