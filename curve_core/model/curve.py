@@ -81,8 +81,14 @@ class CurveModel(nn.Module):
         config.validate()
         self.config = c = config
         learned = c.graph_builder in ("curve", "rs2g")
-        self.node_encoder = VariationalNodeEncoder(
-            c.feature_dim, c.encoder_hidden, c.node_latent_dim, c.variational
+        # Node posteriors only feed relation inference; the RGCN reasons over the object
+        # features themselves, as in RS2G (CURVE changes only topology and relation learning).
+        self.node_encoder = (
+            VariationalNodeEncoder(
+                c.feature_dim, c.encoder_hidden, c.node_latent_dim, c.variational
+            )
+            if learned
+            else None
         )
         self.relation_encoder = (
             VariationalRelationEncoder(
@@ -100,7 +106,7 @@ class CurveModel(nn.Module):
         )
         self.gate = UncertaintyGate(c.gate_hidden) if intervene and c.use_uncertainty else None
         r = rgcn_relations(c)
-        widths = [c.node_latent_dim] + [c.gcn_hidden] * c.gcn_layers
+        widths = [c.feature_dim] + [c.gcn_hidden] * c.gcn_layers
         # A ModuleList, so the convolutions are trained and saved (RS2G kept them in a list).
         self.convs = nn.ModuleList(
             RelationalGraphConv(w_in, w_out, r) for w_in, w_out in itertools.pairwise(widths)
@@ -162,12 +168,13 @@ class CurveModel(nn.Module):
     # ------------------------------------------------------------------ internals
     def _encode(self, x: Tensor, node_mask: Tensor) -> tuple[FrameEncoding, Posteriors | None]:
         sample = self.training
-        node_mu, node_logvar = self.node_encoder(x)  # (F, N, D)
-        z = reparameterise(node_mu, node_logvar, sample)
         pairs = pair_mask(node_mask)  # (F, N, N)
-        graph = self._build_graph(x, z, node_mask, pairs, sample)
+        node_mu = node_logvar = None
+        if self.node_encoder is not None:
+            node_mu, node_logvar = self.node_encoder(x)  # (F, N, D)
+        graph = self._build_graph(x, node_mu, node_logvar, node_mask, pairs, sample)
         incoming = incoming_matrix(graph.weight)  # (F, N, N * R)
-        h = z
+        h = x
         for conv in self.convs:
             h = torch.relu(conv(h, incoming))  # (F, N, H)
             if self.training:
@@ -183,14 +190,20 @@ class CurveModel(nn.Module):
             node_mask=node_mask,
         )
         posteriors = None
-        if node_logvar is not None and graph.rel_logvar is not None:
+        if node_mu is not None and node_logvar is not None and graph.rel_logvar is not None:
             posteriors = Posteriors(
                 node_mu, node_logvar, node_mask, graph.rel_mu, graph.rel_logvar, pairs
             )
         return encoding, posteriors
 
     def _build_graph(
-        self, x: Tensor, z: Tensor, node_mask: Tensor, pairs: Tensor, sample: bool
+        self,
+        x: Tensor,
+        node_mu: Tensor | None,
+        node_logvar: Tensor | None,
+        node_mask: Tensor,
+        pairs: Tensor,
+        sample: bool,
     ) -> _Graph:
         builder = self.config.graph_builder
         if builder in ("dense", "rule"):
@@ -203,6 +216,7 @@ class CurveModel(nn.Module):
                 score=relations.any(dim=-1).to(x.dtype),
                 sigma=torch.zeros_like(pairs, dtype=x.dtype),
             )
+        z = reparameterise(node_mu, node_logvar, sample)  # (F, N, D)
         if builder == "rs2g":
             return self._rs2g_graph(z, pairs)
         return self._curve_graph(z, pairs, sample)

@@ -1,0 +1,171 @@
+"""Training with model selection on the validation split, and batched evaluation."""
+
+from __future__ import annotations
+
+import copy
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+
+from curve_core.dataset import SequenceTensors
+from curve_core.features import add_box_noise
+from curve_core.metrics import graph_stats, risk_metrics, uncertainty_separation
+from curve_core.model.curve import CurveModel
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class TrainConfig:
+    """Optimisation settings; defaults follow the paper (Adam, lr 1e-4, wd 0.1, batch 64)."""
+
+    lr: float = 1e-4
+    weight_decay: float = 0.1
+    batch_size: int = 64
+    epochs: int = 200
+    patience: int = 40  # stop after this many epochs without a better validation AUC
+    seed: int = 0
+    grad_clip: float | None = 5.0  # max gradient norm (None: no clipping)
+    max_seconds: float | None = None  # wall-clock budget; stops after the epoch that passes it
+    # Parameter-name prefixes to freeze (adaptation protocol: only temporal module and head train).
+    freeze: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict[str, object]:
+        return asdict(self)
+
+
+@dataclass
+class EvalOutputs:
+    """Per-sequence predictions and per-frame graph sizes of one evaluation pass."""
+
+    probability: np.ndarray
+    uncertainty: np.ndarray
+    label: np.ndarray
+    num_edges: np.ndarray
+    num_nodes: np.ndarray
+
+    def metrics(self) -> dict[str, float]:
+        return {
+            **risk_metrics(self.probability, self.label),
+            **graph_stats(self.num_edges, self.num_nodes),
+        }
+
+    def separation(self) -> dict[str, float]:
+        return uncertainty_separation(self.probability, self.uncertainty, self.label)
+
+
+@dataclass
+class TrainResult:
+    best_epoch: int
+    best_val_auc: float
+    epochs_run: int
+    seconds: float
+    history: list[dict[str, float]] = field(default_factory=list)
+
+
+@torch.inference_mode()
+def predict(
+    model: CurveModel,
+    data: SequenceTensors,
+    batch_size: int = 128,
+    noise_sigma: float = 0.0,
+    noise_seed: int = 0,
+) -> EvalOutputs:
+    """Evaluate in eval mode; ``noise_sigma > 0`` applies the App. D box noise to detections."""
+    was_training = model.training
+    model.eval()
+    rng = np.random.default_rng(noise_seed)
+    anchors = model.config.num_anchors
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ("p", "u", "y", "e", "n")}
+    for batch in data.batches(batch_size):
+        x = batch.x
+        if noise_sigma > 0:
+            detections = batch.node_mask.clone()
+            detections[..., :anchors] = False  # anchors are constants, not observations
+            x = torch.from_numpy(add_box_noise(x.numpy(), noise_sigma, rng, detections.numpy()))
+        output, _ = model(x, batch.node_mask, batch.frame_mask)
+        out["p"].append(output.prediction.probability.numpy())
+        out["u"].append(output.prediction.uncertainty.numpy())
+        out["y"].append(batch.label.numpy())
+        out["e"].append(output.frames.num_edges().numpy())
+        out["n"].append(output.frames.num_nodes().numpy())
+    model.train(was_training)
+    p, u, y, e, n = (np.concatenate(out[k]) for k in ("p", "u", "y", "e", "n"))
+    return EvalOutputs(probability=p, uncertainty=u, label=y, num_edges=e, num_nodes=n)
+
+
+def _trainable(model: CurveModel, freeze: tuple[str, ...]) -> list[torch.nn.Parameter]:
+    params = []
+    for name, p in model.named_parameters():
+        p.requires_grad_(not name.startswith(freeze))
+        if p.requires_grad:
+            params.append(p)
+    return params
+
+
+def fit(
+    model: CurveModel,
+    train: SequenceTensors,
+    val: SequenceTensors,
+    config: TrainConfig,
+    progress: Callable[[str], None] = log.info,
+) -> TrainResult:
+    """Train with Adam; keep the weights of the epoch with the best validation AUC.
+
+    Ties in AUC (to 4 decimals) go to the higher validation MCC, so a model that ranks
+    perfectly but sits on the wrong side of 0.5 is not preferred over one that does both.
+    """
+    torch.manual_seed(config.seed)
+    generator = torch.Generator().manual_seed(config.seed)
+    optimiser = torch.optim.Adam(
+        _trainable(model, config.freeze), lr=config.lr, weight_decay=config.weight_decay
+    )
+    best_state, best_key, best_epoch = copy.deepcopy(model.state_dict()), (-math.inf, 0.0), 0
+    history: list[dict[str, float]] = []
+    start = time.monotonic()
+    epoch = 0
+    for epoch in range(1, config.epochs + 1):
+        model.train()
+        sums: dict[str, float] = {}
+        batches = 0
+        for batch in train.batches(config.batch_size, shuffle=True, generator=generator):
+            _, loss = model(batch.x, batch.node_mask, batch.frame_mask, batch.label)
+            optimiser.zero_grad(set_to_none=True)
+            loss.total.backward()
+            if config.grad_clip is not None:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+            optimiser.step()
+            for k, v in loss.as_floats().items():
+                sums[k] = sums.get(k, 0.0) + v
+            batches += 1
+        val_metrics = predict(model, val).metrics()
+        val_auc = val_metrics["auc"] if not math.isnan(val_metrics["auc"]) else val_metrics["acc"]
+        row = {"epoch": epoch, **{k: v / batches for k, v in sums.items()}, "val_auc": val_auc}
+        history.append(row)
+        key = (round(val_auc, 4), val_metrics["mcc"])
+        if key > best_key:
+            best_state, best_key, best_epoch = copy.deepcopy(model.state_dict()), key, epoch
+        elapsed = time.monotonic() - start
+        left = elapsed / epoch * (config.epochs - epoch)
+        progress(
+            f"epoch {epoch}/{config.epochs} loss {row['total']:.4f} (pred {row['pred']:.4f} "
+            f"unc {row['unc']:.4f} div {row['div']:.3f} kl {row['kl']:.3f}) "
+            f"val_auc {val_auc:.4f} best {best_key[0]:.4f}@{best_epoch} "
+            f"elapsed {elapsed:.0f}s left<={left:.0f}s"
+        )
+        if epoch - best_epoch >= config.patience:
+            progress(f"early stop: no validation improvement for {config.patience} epochs")
+            break
+        if config.max_seconds is not None and elapsed >= config.max_seconds:
+            progress(f"time budget of {config.max_seconds:.0f}s reached")
+            break
+    model.load_state_dict(best_state)
+    model.eval()
+    for p in model.parameters():
+        p.requires_grad_(True)
+    return TrainResult(best_epoch, best_key[0], epoch, time.monotonic() - start, history)
