@@ -153,6 +153,18 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     return Checkpoint(model, config, document, sha, json_path)
 
 
+def update_checkpoint_meta(path: str | Path, **keys: Any) -> None:
+    """Add or replace top-level metadata keys of a checkpoint's JSON (the weights and their
+    sha256 are untouched); the structural keys cannot be overwritten this way."""
+    json_path, _ = checkpoint_paths(path)
+    document = read_checkpoint_json(json_path)
+    protected = {"format_version", "sha256", "config", "weights_file", "tau", "name", "version"}
+    if clash := sorted(protected & set(keys)):
+        raise CheckpointError(f"refusing to overwrite checkpoint keys {clash}")
+    document.update(keys)
+    json_path.write_text(json.dumps(document, indent=2) + "\n")
+
+
 def state_dicts_equal(a: torch.nn.Module, b: torch.nn.Module) -> bool:
     """Bit-exact comparison of two modules' parameters and buffers."""
     sa, sb = a.state_dict(), b.state_dict()

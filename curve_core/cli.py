@@ -18,7 +18,101 @@ def build_parser() -> tuple[argparse.ArgumentParser, argparse._SubParsersAction]
     parser = argparse.ArgumentParser(prog="curve", description="CURVE collision-risk tools")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_train(commands)
+    _add_evaluate(commands)
     return parser, commands
+
+
+def _add_sizes(sub: argparse.ArgumentParser, source: int, shifted: int) -> None:
+    sub.add_argument("--source", type=int, default=source, help="source sequences/episodes")
+    sub.add_argument("--shifted", type=int, default=shifted, help="shifted test sequences")
+    sub.add_argument("--windows-per-episode", type=int, default=2)
+    sub.add_argument("--data-seed", type=int, default=0, help="the benchmark's seed")
+    sub.add_argument("--epochs", type=int, default=200)
+    sub.add_argument("--patience", type=int, default=40)
+    sub.add_argument("--lr", type=float, default=1e-3)
+    sub.add_argument("--weight-decay", type=float, default=0.1)
+    sub.add_argument("--batch-size", type=int, default=64)
+    sub.add_argument("--max-minutes", type=float, default=None, help="wall-clock budget per run")
+    sub.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+
+
+def _sizes_and_train(args: argparse.Namespace) -> tuple[object, object]:
+    import torch
+
+    from curve_core.experiments import ProtocolSizes
+    from curve_core.train import TrainConfig
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    sizes = ProtocolSizes(args.source, args.shifted, args.windows_per_episode, args.data_seed)
+    train = TrainConfig(
+        lr=args.lr,
+        weight_decay=args.weight_decay,
+        batch_size=args.batch_size,
+        epochs=args.epochs,
+        patience=args.patience,
+        max_seconds=args.max_minutes * 60 if args.max_minutes else None,
+    )
+    return sizes, train
+
+
+def _add_train(commands: argparse._SubParsersAction) -> None:
+    sub = add_command(commands, "train", "train CURVE and write a checkpoint", _train)
+    sub.add_argument("--out", default="weights/curve-v1", help="checkpoint path (no suffix)")
+    sub.add_argument("--protocol", choices=("windows", "paper"), default="windows")
+    sub.add_argument("--seed", type=int, default=0)
+    sub.add_argument("--no-dota", action="store_true", help="skip the DoTA zero-shot figure")
+    _add_sizes(sub, source=1500, shifted=600)
+
+
+def _train(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from curve_core.pipeline import TrainJob, train_shipped
+
+    sizes, train = _sizes_and_train(args)
+    job = TrainJob(Path(args.out), args.protocol, args.seed, sizes, train, not args.no_dota)
+    meta = train_shipped(job)
+    logging.getLogger(__name__).info("metrics: %s", meta["metrics"])
+    return 0
+
+
+def _add_evaluate(commands: argparse._SubParsersAction) -> None:
+    from curve_core.experiments import VARIANTS
+
+    sub = add_command(commands, "evaluate", "train and evaluate every variant: the tables", _eval)
+    sub.add_argument("--out", default="reports/paper", help="folder for evaluation.{json,md}")
+    sub.add_argument("--protocol", choices=("windows", "paper"), default="paper")
+    sub.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    sub.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
+    sub.add_argument("--no-noise", action="store_true")
+    sub.add_argument("--no-adaptation", action="store_true")
+    sub.add_argument("--adaptation-sequences", type=int, default=1000)
+    sub.add_argument("--checkpoint", default=None, help="merge baselines/ablations into its JSON")
+    _add_sizes(sub, source=1043, shifted=600)
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from curve_core.pipeline import EvaluateJob, evaluate
+
+    sizes, train = _sizes_and_train(args)
+    job = EvaluateJob(
+        out=Path(args.out),
+        protocol=args.protocol,
+        seeds=tuple(args.seeds),
+        variants=tuple(args.variants),
+        sizes=sizes,
+        train=train,
+        noise=not args.no_noise,
+        adaptation=not args.no_adaptation,
+        adaptation_sequences=args.adaptation_sequences,
+        checkpoint=Path(args.checkpoint) if args.checkpoint else None,
+    )
+    evaluate(job)
+    return 0
 
 
 def add_command(

@@ -87,6 +87,13 @@ def prototype_diversity(C: Tensor) -> Tensor:
     return torch.linalg.matrix_norm(S - torch.eye(C.shape[0], device=C.device), ord="fro")
 
 
+def gaussian_kl_sum(mu: Tensor, logvar: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
+    """Sum of per-posterior KLs over ``mask`` and their count (see :func:`gaussian_kl`)."""
+    kl = 0.5 * (mu.pow(2) + logvar.exp() - logvar - 1.0).sum(dim=-1)  # (...)
+    weights = mask.to(kl.dtype)
+    return (kl * weights).sum(), weights.sum()
+
+
 def gaussian_kl(mu: Tensor, logvar: Tensor, mask: Tensor) -> Tensor:
     """KL of diagonal Gaussians to N(0, I) (App. C.4), summed over latent dims.
 
@@ -99,6 +106,5 @@ def gaussian_kl(mu: Tensor, logvar: Tensor, mask: Tensor) -> Tensor:
     grows with N^2 and the window, so the stated weight 1e-3 would mean something different
     for every scene size. A mean per posterior keeps lambda_KL scale-free.
     """
-    kl = 0.5 * (mu.pow(2) + logvar.exp() - logvar - 1.0).sum(dim=-1)  # (...)
-    weights = mask.to(kl.dtype)
-    return (kl * weights).sum() / weights.sum().clamp_min(1.0)
+    total, count = gaussian_kl_sum(mu, logvar, mask)
+    return total / count.clamp_min(1.0)

@@ -22,9 +22,15 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class TrainConfig:
-    """Optimisation settings; defaults follow the paper (Adam, lr 1e-4, wd 0.1, batch 64)."""
+    """Optimisation settings (paper: Adam, lr 1e-4, weight decay 0.1, batch 64, 500 epochs).
 
-    lr: float = 1e-4
+    Deviations, measured on the source benchmark (see the model card): Adam's coupled L2 of
+    0.1 shrinks every weight faster than the data gradient grows it and the model collapses to
+    a constant output (validation AUC 0.5), so the decay is decoupled (AdamW, same 0.1); and
+    lr 1e-3, because 500 epochs at 1e-4 do not fit the 30-minute CPU training budget.
+    """
+
+    lr: float = 1e-3
     weight_decay: float = 0.1
     batch_size: int = 64
     epochs: int = 200
@@ -115,14 +121,14 @@ def fit(
     config: TrainConfig,
     progress: Callable[[str], None] = log.info,
 ) -> TrainResult:
-    """Train with Adam; keep the weights of the epoch with the best validation AUC.
+    """Train with AdamW; keep the weights of the epoch with the best validation AUC.
 
     Ties in AUC (to 4 decimals) go to the higher validation MCC, so a model that ranks
     perfectly but sits on the wrong side of 0.5 is not preferred over one that does both.
     """
     torch.manual_seed(config.seed)
     generator = torch.Generator().manual_seed(config.seed)
-    optimiser = torch.optim.Adam(
+    optimiser = torch.optim.AdamW(
         _trainable(model, config.freeze), lr=config.lr, weight_decay=config.weight_decay
     )
     best_state, best_key, best_epoch = copy.deepcopy(model.state_dict()), (-math.inf, 0.0), 0

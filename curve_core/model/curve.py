@@ -23,7 +23,7 @@ from curve_core.config import CurveConfig
 from curve_core.losses import (
     LossTerms,
     aleatoric_cross_entropy,
-    gaussian_kl,
+    gaussian_kl_sum,
     prototype_diversity,
     uncertainty_calibration,
 )
@@ -139,7 +139,7 @@ class CurveModel(nn.Module):
         self, x: Tensor, node_mask: Tensor, frame_mask: Tensor, target: Tensor | None = None
     ) -> tuple[CurveOutput, LossTerms | None]:
         b, t = frame_mask.shape
-        frames, posteriors = self._encode(x[frame_mask], node_mask[frame_mask])  # F = valid
+        frames, posteriors = self._encode_bucketed(x[frame_mask], node_mask[frame_mask])
         embeddings = frames.embedding.new_zeros(b, t, self.embedding_dim)
         embeddings[frame_mask] = frames.embedding  # (B, T, D)
         prediction = self.temporal(embeddings, frame_mask)
@@ -148,7 +148,7 @@ class CurveModel(nn.Module):
         return output, loss
 
     def loss(
-        self, prediction: Prediction, posteriors: Posteriors | None, target: Tensor
+        self, prediction: Prediction, posteriors: list[Posteriors], target: Tensor
     ) -> LossTerms:
         """The composite objective of App. C (baselines: the same head losses, no KL/div)."""
         c = self.config
@@ -159,13 +159,34 @@ class CurveModel(nn.Module):
         zero = mu.new_zeros(())
         div = prototype_diversity(self.intervention.C) if self.intervention is not None else zero
         kl = zero
-        if posteriors is not None:
-            kl = gaussian_kl(posteriors.node_mu, posteriors.node_logvar, posteriors.node_mask)
-            kl = kl + gaussian_kl(posteriors.rel_mu, posteriors.rel_logvar, posteriors.pair_mask)
+        if posteriors:
+            node = [gaussian_kl_sum(p.node_mu, p.node_logvar, p.node_mask) for p in posteriors]
+            rel = [gaussian_kl_sum(p.rel_mu, p.rel_logvar, p.pair_mask) for p in posteriors]
+            for terms in (node, rel):  # mean over all node (relation) posteriors of the batch
+                kl = kl + sum(s for s, _ in terms) / sum(c for _, c in terms).clamp_min(1.0)
         total = pred + c.lambda_unc * unc + c.lambda_div * div + c.lambda_kl * kl
         return LossTerms(total=total, pred=pred, unc=unc, div=div, kl=kl)
 
     # ------------------------------------------------------------------ internals
+    def _encode_bucketed(
+        self, x: Tensor, node_mask: Tensor, buckets: int = 4
+    ) -> tuple[FrameEncoding, list[Posteriors]]:
+        """Encode frames in groups of similar node count, each trimmed to its own ``N``.
+
+        Pair tensors cost ``N^2``; padding every frame to the batch's largest scene wastes most
+        of that. Encoding is per frame and padding-invariant, so the result is the same.
+        """
+        counts = node_mask.sum(dim=-1)  # (F,)
+        order = counts.argsort(stable=True)
+        parts, posteriors = [], []
+        for chunk in order.tensor_split(min(buckets, len(order))):
+            n = max(int(counts[chunk].max()), 1)
+            encoding, post = self._encode(x[chunk, :n], node_mask[chunk, :n])
+            parts.append(encoding)
+            if post is not None:
+                posteriors.append(post)
+        return FrameEncoding.cat(parts).select(order.argsort()), posteriors
+
     def _encode(self, x: Tensor, node_mask: Tensor) -> tuple[FrameEncoding, Posteriors | None]:
         sample = self.training
         pairs = pair_mask(node_mask)  # (F, N, N)

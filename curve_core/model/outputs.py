@@ -68,6 +68,30 @@ class FrameEncoding:
             for (i, j, r), s, u, w in zip(idx, score, sigma, weight, strict=True)
         ]
 
+    @staticmethod
+    def cat(parts: list[FrameEncoding]) -> FrameEncoding:
+        """Concatenate encodings along frames, padding every part to the largest ``N``."""
+        n = max(p.node_mask.shape[-1] for p in parts)
+
+        def pad(t: Tensor, dims: int) -> Tensor:  # pad the `dims` node axes after the frame axis
+            grow = n - t.shape[1]
+            spec = [0, 0] * (t.dim() - 1 - dims) + [0, grow] * dims
+            return torch.nn.functional.pad(t, spec)
+
+        return FrameEncoding(
+            embedding=torch.cat([p.embedding for p in parts]),
+            relations=torch.cat([pad(p.relations, 2) for p in parts]),
+            weight=torch.cat([pad(p.weight, 2) for p in parts]),
+            score=torch.cat([pad(p.score, 2) for p in parts]),
+            sigma=torch.cat([pad(p.sigma, 2) for p in parts]),
+            pooled=torch.cat([pad(p.pooled, 1) for p in parts]),
+            node_mask=torch.cat([pad(p.node_mask, 1) for p in parts]),
+        )
+
+    def select(self, index: Tensor) -> FrameEncoding:
+        """Frames at ``index`` (a permutation or subset), in that order."""
+        return FrameEncoding(**{k: getattr(self, k)[index] for k in self.__dataclass_fields__})
+
     def frame(self, frame: int) -> FrameEncoding:
         """One frame as an ``F = 1`` encoding, trimmed to its real nodes (for caching)."""
         n = int(self.node_mask[frame].sum())

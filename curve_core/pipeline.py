@@ -1,0 +1,287 @@
+"""``curve train`` and ``curve evaluate``: the shipped checkpoint and the paper's tables."""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import platform
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from curve_core.checkpoint import save_checkpoint, update_checkpoint_meta
+from curve_core.config import CurveConfig
+from curve_core.data.dota import load_clips
+from curve_core.evaluation import (
+    adaptation,
+    ci_check,
+    dota_zero_shot,
+    noise_robustness,
+    reference_distribution,
+)
+from curve_core.experiments import (
+    ABLATIONS,
+    BASELINES,
+    VARIANTS,
+    Benchmark,
+    ProtocolSizes,
+    Run,
+    aggregate,
+    build_benchmark,
+    mean_std,
+    to_tensors,
+    train_run,
+)
+from curve_core.report import ablation_table, curve_rows, main_table, separation_table
+from curve_core.sim import generate_sequences, get_preset
+from curve_core.sim.config import GENERATOR_VERSION
+from curve_core.train import TrainConfig
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class TrainJob:
+    """Everything ``curve train`` needs; CLI flags parse into it."""
+
+    out: Path = Path("weights/curve-v1")
+    protocol: str = "windows"
+    seed: int = 0
+    sizes: ProtocolSizes = field(default_factory=ProtocolSizes)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    dota: bool = True
+
+
+def provenance(job_train: TrainConfig, bench: Benchmark, seconds: float, **extra: Any) -> dict:
+    return {
+        "generator_version": GENERATOR_VERSION,
+        "presets": {"train": "source", "zero_shot": "shifted"},
+        "benchmark": bench.describe(),
+        "train_config": job_train.to_dict(),
+        "training_wall_seconds": round(seconds, 1),
+        "machine": f"{platform.machine()}, {torch.get_num_threads()} torch threads",
+        "torch": torch.__version__,
+        **extra,
+    }
+
+
+def run_metrics(run: Run) -> dict[str, Any]:
+    return {
+        "test": run.test.metrics(),
+        "shifted": run.shifted.metrics(),
+        "val_auc": run.result.best_val_auc,
+        "separation": {"test": run.test.separation(), "shifted": run.shifted.separation()},
+    }
+
+
+def dota_figure(run: Run) -> dict[str, Any] | None:
+    try:
+        clips = load_clips()
+    except FileNotFoundError as exc:
+        log.warning("DoTA clips not found (%s): no real-world figure", exc)
+        return None
+    return dota_zero_shot(run.model, clips)
+
+
+def train_shipped(job: TrainJob) -> dict[str, Any]:
+    """Train CURVE on the service's windows, pick tau on validation, write the checkpoint."""
+    start = time.monotonic()
+    config = CurveConfig()
+    bench = build_benchmark(job.protocol, config, job.sizes)
+    log.info("benchmark: %s", json.dumps(bench.describe()))
+    run = train_run("curve", job.seed, bench, job.train, config)
+    seconds = time.monotonic() - start
+    meta: dict[str, Any] = {
+        "provenance": provenance(
+            job.train,
+            bench,
+            run.result.seconds,
+            seed=job.seed,
+            best_epoch=run.result.best_epoch,
+            epochs_run=run.result.epochs_run,
+            total_wall_seconds=round(seconds, 1),
+        ),
+        "metrics": run_metrics(run),
+        "reference": reference_distribution(run.model, bench.val, f"{job.protocol} validation"),
+        "ci_check": ci_check(run.model, lambda seqs: to_tensors(seqs, config)),
+    }
+    if job.dota and (figure := dota_figure(run)) is not None:
+        meta["dota_zero_shot"] = figure
+    save_checkpoint(run.model, job.out, name="curve", version="1.0.0", meta=meta)
+    return meta
+
+
+@dataclass
+class EvaluateJob:
+    out: Path = Path("reports")
+    protocol: str = "paper"
+    seeds: tuple[int, ...] = (0, 1, 2)
+    variants: tuple[str, ...] = tuple(VARIANTS)
+    sizes: ProtocolSizes = field(default_factory=ProtocolSizes)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    noise: bool = True
+    adaptation: bool = True
+    adaptation_sequences: int = 1000
+    checkpoint: Path | None = None  # merge baselines/ablations into this checkpoint's JSON
+
+
+def summarise_runs(runs: list[Run]) -> dict[str, Any]:
+    seps = [r.summary()["separation"] for r in runs]
+    return {
+        "seeds": [r.seed for r in runs],
+        "test": aggregate(runs, "test"),
+        "shifted": aggregate(runs, "shifted"),
+        "separation": {
+            split: {k: mean_std([s[split][k] for s in seps]) for k in ("mu_cor", "mu_wro")}
+            for split in ("test", "shifted")
+        },
+        "tau": [r.tau for r in runs],
+        "train_seconds": [round(r.result.seconds, 1) for r in runs],
+    }
+
+
+def _write(out: Path, results: dict[str, Any]) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "evaluation.json").write_text(json.dumps(results, indent=2, default=float) + "\n")
+
+
+def _mean_rows(per_seed: list[list[dict[str, float]]], key: str) -> list[dict[str, Any]]:
+    rows = []
+    for i, first in enumerate(per_seed[0]):
+        rows.append(
+            {
+                key: first[key],
+                **{m: mean_std([rows_[i][m] for rows_ in per_seed]) for m in ("acc", "auc", "mcc")},
+            }
+        )
+    return rows
+
+
+def evaluate(job: EvaluateJob) -> dict[str, Any]:
+    """Train every variant for every seed on one protocol; write JSON and Markdown tables."""
+    config = CurveConfig()
+    bench = build_benchmark(job.protocol, config, job.sizes)
+    results: dict[str, Any] = {
+        "protocol": job.protocol,
+        "benchmark": bench.describe(),
+        "train_config": job.train.to_dict(),
+        "sizes": asdict(job.sizes),
+        "runs": [],
+    }
+    runs: dict[str, list[Run]] = {}
+    for variant in job.variants:
+        for seed in job.seeds:
+            run = train_run(variant, seed, bench, job.train, config)
+            runs.setdefault(variant, []).append(run)
+            summary = run.summary()
+            if (figure := dota_figure(run)) is not None:
+                summary["dota_zero_shot"] = figure
+            results["runs"].append(summary)
+            _write(job.out, results)  # partial results survive an interrupted evaluation
+    results["summary"] = {name: summarise_runs(rs) for name, rs in runs.items()}
+    for name, summary in results["summary"].items():
+        figures = [
+            r["dota_zero_shot"]["auc_peak_probability"]
+            for r in results["runs"]
+            if r["variant"] == name and "dota_zero_shot" in r
+        ]
+        summary["dota_auc"] = mean_std(figures)
+    if job.noise:
+        results["noise"] = {
+            name: _mean_rows([noise_robustness(r.model, bench.test) for r in runs[name]], "sigma")
+            for name in ("curve", "rs2g_0.25")
+            if name in runs
+        }
+    if job.adaptation:
+        results["adaptation"] = adaptation_results(job, config, runs)
+    _write(job.out, results)
+    (job.out / "evaluation.md").write_text(markdown(results))
+    if job.checkpoint is not None:
+        merge_into_checkpoint(job.checkpoint, results)
+    return results
+
+
+def adaptation_results(job: EvaluateJob, config: CurveConfig, runs: dict[str, list[Run]]) -> dict:
+    target = generate_sequences(
+        get_preset(
+            "real_like", seed=job.sizes.data_seed + 2, num_sequences=job.adaptation_sequences
+        )
+    )
+    order = np.random.default_rng(job.sizes.data_seed).permutation(len(target)).tolist()
+    a, b = round(0.7 * len(order)), round(0.8 * len(order))
+    train, val, test = (
+        to_tensors([target[i] for i in idx], config) for idx in (order[:a], order[a:b], order[b:])
+    )
+    out = {}
+    for name in ("curve", "rs2g_0.25", "rule_based"):
+        if name in runs:
+            per_seed = [
+                adaptation(r.model, train, val, test, job.train, seed=r.seed) for r in runs[name]
+            ]
+            out[name] = _mean_rows(per_seed, "fraction")
+    return out
+
+
+def merge_into_checkpoint(path: Path, results: dict[str, Any]) -> None:
+    """Write the baselines' and ablations' test/shifted means into the checkpoint's JSON."""
+    summary = results["summary"]
+
+    def block(name: str) -> dict[str, Any]:
+        return {
+            split: {k: v["mean"] for k, v in summary[name][split].items()}
+            | {"std": {k: v["std"] for k, v in summary[name][split].items()}}
+            for split in ("test", "shifted")
+        } | {"seeds": summary[name]["seeds"], "protocol": results["protocol"]}
+
+    update_checkpoint_meta(
+        path,
+        baselines={name: block(name) for name in BASELINES if name in summary},
+        ablations={name: block(name) for name in ABLATIONS if name in summary},
+        comparison_curve={name: block(name) for name in ("curve",) if name in summary},
+    )
+
+
+def markdown(results: dict[str, Any]) -> str:
+    summary = results["summary"]
+    names = [n for n in VARIANTS if n in summary]
+    parts = [
+        f"# Evaluation ({results['protocol']} protocol)",
+        "",
+        "Mean ± std over seeds "
+        + str(sorted({s for v in summary.values() for s in v["seeds"]}))
+        + "; Acc/AUC/MCC in percent. Generated by `curve evaluate`; numbers are measured, "
+        "see `evaluation.json` for every run.",
+        "",
+        "## Main table (ID = source test, OOD = zero-shot shifted)",
+        main_table(summary, [n for n in names if n not in ABLATIONS]),
+        "",
+        "## Ablations",
+        ablation_table(summary, [n for n in ("curve", *ABLATIONS) if n in summary]),
+        "",
+        "## Uncertainty of correct vs wrong predictions",
+        separation_table(summary, names),
+        "",
+        "## DoTA zero-shot (AUC of the peak collision probability, ego-involved vs other clips)",
+        "| Method | AUC |",
+        "|---|---|",
+        *(
+            f"| {n} | {summary[n]['dota_auc']['mean'] * 100:.2f} ± "
+            f"{summary[n]['dota_auc']['std'] * 100:.2f} |"
+            for n in names
+            if not math.isnan(summary[n]["dota_auc"]["mean"])
+        ),
+    ]
+    if results.get("noise"):
+        parts += ["", "## Noise robustness (source test)", curve_rows(results["noise"], "sigma")]
+    if results.get("adaptation"):
+        parts += [
+            "",
+            "## Low-data adaptation to real_like",
+            curve_rows(results["adaptation"], "fraction"),
+        ]
+    return "\n".join(parts) + "\n"
