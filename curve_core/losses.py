@@ -35,7 +35,11 @@ class LossTerms:
 
 
 def aleatoric_cross_entropy(
-    logits_mu: Tensor, logits_logvar: Tensor, target: Tensor, noise: Tensor
+    logits_mu: Tensor,
+    logits_logvar: Tensor,
+    target: Tensor,
+    noise: Tensor,
+    class_weight: Tensor | None = None,
 ) -> Tensor:
     """Monte-Carlo aleatoric cross-entropy, L_pred (App. C.1).
 
@@ -43,17 +47,22 @@ def aleatoric_cross_entropy(
         L_{pred} = \\frac{1}{M} \\sum_m \\mathrm{CE}(\\mu + \\epsilon^{(m)} \\odot
         \\exp(\\tfrac{1}{2} \\log\\sigma^2), Y)
 
-    Reduction: mean over samples and over the batch.
+    Reduction: mean over samples and over the batch (weighted by ``class_weight[y]`` when
+    given, as ``torch.nn.functional.cross_entropy`` does).
 
     Args:
         logits_mu (Tensor): ``(B, C)``.
         logits_logvar (Tensor): ``(B, C)``.
         target (Tensor): class indices ``(B,)``.
         noise (Tensor): :math:`\\epsilon`, ``(M, B, C)`` standard normal draws.
+        class_weight (Tensor, optional): ``(C,)`` per-class weights, e.g. inverse class
+            frequencies for the imbalanced source domain (default: unweighted).
     """
     logits = logits_mu + noise * torch.exp(0.5 * logits_logvar)  # (M, B, C)
     m = noise.shape[0]
-    return F.cross_entropy(logits.reshape(-1, logits.shape[-1]), target.repeat(m))
+    return F.cross_entropy(
+        logits.reshape(-1, logits.shape[-1]), target.repeat(m), weight=class_weight
+    )
 
 
 def uncertainty_calibration(

@@ -38,6 +38,9 @@ class TrainConfig:
     seed: int = 0
     grad_clip: float | None = 5.0  # max gradient norm (None: no clipping)
     max_seconds: float | None = None  # wall-clock budget; stops after the epoch that passes it
+    # Weight L_pred by inverse class frequency of the training split (source is ~14% positive;
+    # unweighted, the model never crosses 0.5 and Acc/MCC degenerate to the majority class).
+    balance_classes: bool = True
     # Parameter-name prefixes to freeze (adaptation protocol: only temporal module and head train).
     freeze: tuple[str, ...] = ()
 
@@ -114,6 +117,12 @@ def _trainable(model: CurveModel, freeze: tuple[str, ...]) -> list[torch.nn.Para
     return params
 
 
+def balanced_weights(label: torch.Tensor) -> torch.Tensor:
+    """Inverse-frequency class weights ``n / (2 n_c)`` (1 for a class that is absent)."""
+    counts = torch.bincount(label, minlength=2).float()
+    return torch.where(counts > 0, len(label) / (2 * counts.clamp_min(1)), torch.ones(2))
+
+
 def fit(
     model: CurveModel,
     train: SequenceTensors,
@@ -133,6 +142,7 @@ def fit(
     )
     best_state, best_key, best_epoch = copy.deepcopy(model.state_dict()), (-math.inf, 0.0), 0
     history: list[dict[str, float]] = []
+    class_weight = balanced_weights(train.label) if config.balance_classes else None
     start = time.monotonic()
     epoch = 0
     for epoch in range(1, config.epochs + 1):
@@ -140,7 +150,7 @@ def fit(
         sums: dict[str, float] = {}
         batches = 0
         for batch in train.batches(config.batch_size, shuffle=True, generator=generator):
-            _, loss = model(batch.x, batch.node_mask, batch.frame_mask, batch.label)
+            _, loss = model(batch.x, batch.node_mask, batch.frame_mask, batch.label, class_weight)
             optimiser.zero_grad(set_to_none=True)
             loss.total.backward()
             if config.grad_clip is not None:

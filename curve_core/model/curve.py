@@ -73,7 +73,7 @@ class CurveModel(nn.Module):
         - :meth:`encode_frames`: ``x (F, N, 15)``, ``node_mask (F, N)`` -> :class:`FrameEncoding`
         - :meth:`temporal`: ``embeddings (B, T, D)``, ``frame_mask (B, T)`` -> :class:`Prediction`
         - :meth:`forward`: ``x (B, T, N, 15)``, ``node_mask (B, T, N)``, ``frame_mask (B, T)``,
-          ``target (B,)`` optional -> ``(CurveOutput, LossTerms | None)``
+          ``target (B,)`` and ``class_weight (2,)`` optional -> ``(CurveOutput, LossTerms | None)``
     """
 
     def __init__(self, config: CurveConfig) -> None:
@@ -136,7 +136,12 @@ class CurveModel(nn.Module):
         )
 
     def forward(
-        self, x: Tensor, node_mask: Tensor, frame_mask: Tensor, target: Tensor | None = None
+        self,
+        x: Tensor,
+        node_mask: Tensor,
+        frame_mask: Tensor,
+        target: Tensor | None = None,
+        class_weight: Tensor | None = None,
     ) -> tuple[CurveOutput, LossTerms | None]:
         b, t = frame_mask.shape
         frames, posteriors = self._encode_bucketed(x[frame_mask], node_mask[frame_mask])
@@ -144,17 +149,21 @@ class CurveModel(nn.Module):
         embeddings[frame_mask] = frames.embedding  # (B, T, D)
         prediction = self.temporal(embeddings, frame_mask)
         output = CurveOutput(prediction=prediction, frames=frames, embeddings=embeddings)
-        loss = None if target is None else self.loss(prediction, posteriors, target)
+        loss = None if target is None else self.loss(prediction, posteriors, target, class_weight)
         return output, loss
 
     def loss(
-        self, prediction: Prediction, posteriors: list[Posteriors], target: Tensor
+        self,
+        prediction: Prediction,
+        posteriors: list[Posteriors],
+        target: Tensor,
+        class_weight: Tensor | None = None,
     ) -> LossTerms:
         """The composite objective of App. C (baselines: the same head losses, no KL/div)."""
         c = self.config
         mu, logvar = prediction.logits_mu, prediction.logits_logvar
         noise = torch.randn((c.mc_samples, *mu.shape), dtype=mu.dtype, device=mu.device)
-        pred = aleatoric_cross_entropy(mu, logvar, target, noise)
+        pred = aleatoric_cross_entropy(mu, logvar, target, noise, class_weight)
         unc = uncertainty_calibration(mu, logvar, target, c.unc_margin, c.unc_min)
         zero = mu.new_zeros(())
         div = prototype_diversity(self.intervention.C) if self.intervention is not None else zero

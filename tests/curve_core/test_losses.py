@@ -82,3 +82,16 @@ def test_total_loss_uses_the_papers_weights(make_config) -> None:
     expected = loss.pred + loss.unc + 1e-2 * loss.div + 1e-3 * loss.kl
     torch.testing.assert_close(loss.total, expected)
     assert float(loss.kl) > 0 and float(loss.div) > 0
+
+
+def test_class_weights_weight_the_cross_entropy_per_class() -> None:
+    from curve_core.train import balanced_weights
+
+    w = balanced_weights(torch.tensor([0, 0, 0, 1]))
+    torch.testing.assert_close(w, torch.tensor([4 / 6, 4 / 2]))
+    torch.testing.assert_close(balanced_weights(torch.tensor([1, 1])), torch.tensor([1.0, 1.0]))
+    mu, target = torch.tensor([[1.0, 0.0], [0.0, 1.0]]), torch.tensor([0, 0])
+    weighted = aleatoric_cross_entropy(
+        mu, torch.zeros(2, 2), target, torch.zeros(1, 2, 2), torch.tensor([2.0, 1.0])
+    )
+    torch.testing.assert_close(weighted, torch.nn.functional.cross_entropy(mu, target))
