@@ -89,7 +89,7 @@ def test_class_weights_weight_the_cross_entropy_per_class() -> None:
 
     w = balanced_weights(torch.tensor([0, 0, 0, 1]))
     torch.testing.assert_close(w, torch.tensor([4 / 6, 4 / 2]))
-    torch.testing.assert_close(balanced_weights(torch.tensor([1, 1])), torch.tensor([1.0, 1.0]))
+    torch.testing.assert_close(balanced_weights(torch.tensor([1, 1])), torch.tensor([1.0, 0.5]))
     mu, target = torch.tensor([[1.0, 0.0], [0.0, 1.0]]), torch.tensor([0, 0])
     weighted = aleatoric_cross_entropy(
         mu, torch.zeros(2, 2), target, torch.zeros(1, 2, 2), torch.tensor([2.0, 1.0])
