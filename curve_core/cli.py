@@ -89,6 +89,8 @@ def _add_evaluate(commands: argparse._SubParsersAction) -> None:
     sub.add_argument("--no-noise", action="store_true")
     sub.add_argument("--no-adaptation", action="store_true")
     sub.add_argument("--adaptation-sequences", type=int, default=1000)
+    sub.add_argument("--fine-tune-epochs", type=int, default=50, help="paper: 50")
+    sub.add_argument("--oracle-epochs", type=int, default=200, help="paper: 200")
     sub.add_argument("--checkpoint", default=None, help="merge baselines/ablations into its JSON")
     _add_sizes(sub, source=1043, shifted=600)
 
@@ -109,6 +111,8 @@ def _eval(args: argparse.Namespace) -> int:
         noise=not args.no_noise,
         adaptation=not args.no_adaptation,
         adaptation_sequences=args.adaptation_sequences,
+        fine_tune_epochs=args.fine_tune_epochs,
+        oracle_epochs=args.oracle_epochs,
         checkpoint=Path(args.checkpoint) if args.checkpoint else None,
     )
     evaluate(job)

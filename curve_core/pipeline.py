@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from curve_core.checkpoint import save_checkpoint, update_checkpoint_meta
+from curve_core.checkpoint import read_checkpoint_json, save_checkpoint, update_checkpoint_meta
 from curve_core.config import CurveConfig
 from curve_core.data.dota import load_clips
 from curve_core.evaluation import (
@@ -127,6 +127,8 @@ class EvaluateJob:
     noise: bool = True
     adaptation: bool = True
     adaptation_sequences: int = 1000
+    fine_tune_epochs: int = 50  # paper: 50
+    oracle_epochs: int = 200  # paper: 200
     checkpoint: Path | None = None  # merge baselines/ablations into this checkpoint's JSON
 
 
@@ -221,14 +223,27 @@ def adaptation_results(job: EvaluateJob, config: CurveConfig, runs: dict[str, li
     for name in ("curve", "rs2g_0.25", "rule_based"):
         if name in runs:
             per_seed = [
-                adaptation(r.model, train, val, test, job.train, seed=r.seed) for r in runs[name]
+                adaptation(
+                    r.model,
+                    train,
+                    val,
+                    test,
+                    job.train,
+                    fine_tune_epochs=job.fine_tune_epochs,
+                    oracle_epochs=job.oracle_epochs,
+                    seed=r.seed,
+                )
+                for r in runs[name]
             ]
             out[name] = _mean_rows(per_seed, "fraction")
     return out
 
 
 def merge_into_checkpoint(path: Path, results: dict[str, Any]) -> None:
-    """Write the baselines' and ablations' test/shifted means into the checkpoint's JSON."""
+    """Write the baselines' and ablations' test/shifted means into the checkpoint's JSON.
+
+    Entries already there for other variants are kept, so several evaluations can be merged.
+    """
     summary = results["summary"]
 
     def block(name: str) -> dict[str, Any]:
@@ -238,12 +253,16 @@ def merge_into_checkpoint(path: Path, results: dict[str, Any]) -> None:
             for split in ("test", "shifted")
         } | {"seeds": summary[name]["seeds"], "protocol": results["protocol"]}
 
-    update_checkpoint_meta(
-        path,
-        baselines={name: block(name) for name in BASELINES if name in summary},
-        ablations={name: block(name) for name in ABLATIONS if name in summary},
-        comparison_curve={name: block(name) for name in ("curve",) if name in summary},
-    )
+    current = read_checkpoint_json(path)
+    merged = {
+        key: {**current.get(key, {}), **{n: block(n) for n in names if n in summary}}
+        for key, names in (
+            ("baselines", BASELINES),
+            ("ablations", ABLATIONS),
+            ("same_protocol", ("curve",)),
+        )
+    }
+    update_checkpoint_meta(path, **merged)
 
 
 def markdown(results: dict[str, Any]) -> str:
