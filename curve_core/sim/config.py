@@ -12,6 +12,10 @@ import dataclasses
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+# Bump whenever a change alters generated data for an unchanged config (physics, observation,
+# seeding), so results record which benchmark they were measured on.
+GENERATOR_VERSION = "1.0"
+
 # Names the mixes may use; scenarios.py implements each of them.
 LAYOUTS: tuple[str, ...] = ("highway", "urban", "junction", "unstructured")
 CONFLICTS: tuple[str, ...] = (
@@ -24,10 +28,6 @@ CONFLICTS: tuple[str, ...] = (
 )
 
 Range = tuple[float, float]
-
-
-def _mix(**weights: float) -> Any:
-    return field(default_factory=lambda: dict(weights))
 
 
 @dataclass(frozen=True)
@@ -63,13 +63,13 @@ class SimConfig:
     max_detections: int = 40  # per frame, highest scores kept
 
     # --- world ---------------------------------------------------------------------------------
-    layout_mix: dict[str, float] = _mix(highway=1.0)
+    layout_mix: dict[str, float] = field(default_factory=lambda: {"highway": 1.0})
     highway_lanes: tuple[int, int] = (3, 4)  # same-direction lanes, inclusive range
     urban_lanes: tuple[int, int] = (1, 2)  # lanes per direction on urban roads and junctions
     max_curvature: float = 1.0 / 800.0  # |1/m| of the gently curved roads (junctions are straight)
     highway_speed: Range = (20.0, 30.0)  # ego desired speed on highways
     urban_speed: Range = (8.0, 14.0)  # ego desired speed elsewhere
-    traffic_gap_s: Range = (1.6, 4.5)  # time gap between consecutive background vehicles
+    traffic_gap_s: Range = (1.2, 3.5)  # time gap between consecutive background vehicles
     truck_share: float = 0.08  # background vehicles that are trucks/buses (category "car")
     two_wheeler_share: float = 0.05  # background vehicles that are motorbikes or bicycles
     sidewalk_peds_per_100m: float = 0.0  # pedestrians walking on each sidewalk
@@ -79,15 +79,17 @@ class SimConfig:
     max_agents: int = 64  # ego included; the farthest background agents are dropped beyond it
 
     # --- scenario mix (controls the positive ratio; never relabel) ------------------------------
-    conflict_share: float = 0.29  # episodes with a conflict manoeuvre
-    conflict_mix: dict[str, float] = _mix(cut_in=0.45, lead_brake=0.25, ego_lane_change=0.3)
+    conflict_share: float = 0.294  # episodes with a conflict manoeuvre
+    conflict_mix: dict[str, float] = field(
+        default_factory=lambda: {"cut_in": 0.45, "lead_brake": 0.25, "ego_lane_change": 0.3}
+    )
     unresolved_share: float = 0.5  # conflicts that nobody resolves (distracted ego, no yield)
     yield_share: float = 0.5  # resolved conflicts where the other party yields (ego brakes too)
     safe_lane_change_share: float = 0.6  # non-conflict episodes with gap-accepted lane changes
     conflict_time_frac: Range = (0.25, 0.85)  # nominal conflict time, fraction of kept steps
 
     # --- environment (observation only) --------------------------------------------------------
-    weather_mix: dict[str, float] = _mix(clear_noon=1.0)
+    weather_mix: dict[str, float] = field(default_factory=lambda: {"clear_noon": 1.0})
     # Spurious cue: probability that an episode shows persistent light/sign clutter, by label.
     cue_p_risky: float = 0.8  # P(clutter | episode has ego contact)
     cue_p_safe: float = 0.2  # P(clutter | no ego contact)
@@ -102,7 +104,7 @@ class SimConfig:
         for name in ("num_sequences", "window", "episode_steps", "chunk_size", "max_detections"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("horizon_steps", "warmup_steps"):
+        for name in ("seed", "horizon_steps", "warmup_steps"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.image_width < 8 or self.image_height < 8:
@@ -129,7 +131,9 @@ class SimConfig:
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if not 0.0 <= self.conflict_time_frac[0] <= self.conflict_time_frac[1] <= 1.0:
-            raise ValueError(f"conflict_time_frac must lie in [0, 1], got {self.conflict_time_frac}")
+            raise ValueError(
+                f"conflict_time_frac must lie in [0, 1], got {self.conflict_time_frac}"
+            )
         self._check_mix("layout_mix", LAYOUTS)
         self._check_mix("conflict_mix", CONFLICTS)
         from curve_core.sim.observe import WEATHERS  # local: observe imports nothing from here
@@ -199,7 +203,7 @@ PRESETS: dict[str, SimConfig] = {
         parked_per_100m=3.0,
         roadside_spacing_m=(18.0, 40.0),
         roadside_light_share=0.3,
-        conflict_share=0.8,
+        conflict_share=0.763,
         conflict_mix={
             "cut_in": 0.2,
             "lead_brake": 0.15,
@@ -233,7 +237,7 @@ PRESETS: dict[str, SimConfig] = {
         parked_per_100m=2.0,
         roadside_spacing_m=(30.0, 80.0),
         roadside_light_share=0.15,
-        conflict_share=0.8,
+        conflict_share=0.746,
         conflict_mix={
             "cut_in": 0.25,
             "lead_brake": 0.25,
