@@ -20,6 +20,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, argparse._SubParsersAction]
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_train(commands)
     _add_evaluate(commands)
+    _add_report(commands)
     return parser, commands
 
 
@@ -85,13 +86,17 @@ def _add_evaluate(commands: argparse._SubParsersAction) -> None:
     sub.add_argument("--out", default="reports/paper", help="folder for evaluation.{json,md}")
     sub.add_argument("--protocol", choices=("windows", "paper"), default="paper")
     sub.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    sub.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
+    sub.add_argument("--variants", nargs="*", choices=list(VARIANTS), default=list(VARIANTS))
     sub.add_argument("--no-noise", action="store_true")
     sub.add_argument("--no-adaptation", action="store_true")
     sub.add_argument("--adaptation-sequences", type=int, default=1000)
     sub.add_argument("--fine-tune-epochs", type=int, default=50, help="paper: 50")
     sub.add_argument("--oracle-epochs", type=int, default=200, help="paper: 200")
-    sub.add_argument("--checkpoint", default=None, help="merge baselines/ablations into its JSON")
+    sub.add_argument(
+        "--checkpoint",
+        default=None,
+        help="evaluate it as the curve run (unless curve is in --variants); merge results into it",
+    )
     _add_sizes(sub, source=1043, shifted=600)
 
 
@@ -140,3 +145,20 @@ def run(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) -> i
 def main(argv: Sequence[str] | None = None) -> int:
     parser, _ = build_parser()
     return run(parser, argv)
+
+
+def _add_report(commands: argparse._SubParsersAction) -> None:
+    sub = add_command(commands, "report", "merge evaluation.json files into one report", _report)
+    sub.add_argument("inputs", nargs="+", help="evaluation.json files of one protocol")
+    sub.add_argument("--out", required=True, help="folder for the merged evaluation.{json,md}")
+    sub.add_argument("--checkpoint", default=None, help="merge the tables into its JSON")
+
+
+def _report(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from curve_core.pipeline import merge_reports
+
+    checkpoint = Path(args.checkpoint) if args.checkpoint else None
+    merge_reports([Path(p) for p in args.inputs], Path(args.out), checkpoint)
+    return 0

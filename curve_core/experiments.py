@@ -203,9 +203,3 @@ def mean_std(values: Sequence[float]) -> dict[str, float]:
     if arr.size == 0:
         return {"mean": float("nan"), "std": float("nan"), "n": 0}
     return {"mean": float(arr.mean()), "std": float(arr.std()), "n": int(arr.size)}
-
-
-def aggregate(runs: Sequence[Run], split: str) -> dict[str, dict[str, float]]:
-    """Mean ± std over seeds of every metric of ``split`` ("test" or "shifted")."""
-    metrics = [getattr(r, split).metrics() for r in runs]
-    return {k: mean_std([m[k] for m in metrics]) for k in metrics[0]}

@@ -14,7 +14,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from curve_core.checkpoint import read_checkpoint_json, save_checkpoint, update_checkpoint_meta
+from curve_core.checkpoint import (
+    load_checkpoint,
+    read_checkpoint_json,
+    save_checkpoint,
+    update_checkpoint_meta,
+)
 from curve_core.config import CurveConfig
 from curve_core.data.dota import load_clips
 from curve_core.evaluation import (
@@ -31,7 +36,6 @@ from curve_core.experiments import (
     Benchmark,
     ProtocolSizes,
     Run,
-    aggregate,
     build_benchmark,
     mean_std,
     to_tensors,
@@ -40,7 +44,7 @@ from curve_core.experiments import (
 from curve_core.report import ablation_table, curve_rows, main_table, separation_table
 from curve_core.sim import generate_sequences, get_preset
 from curve_core.sim.config import GENERATOR_VERSION
-from curve_core.train import TrainConfig
+from curve_core.train import TrainConfig, TrainResult, predict
 
 log = logging.getLogger(__name__)
 
@@ -129,22 +133,57 @@ class EvaluateJob:
     adaptation_sequences: int = 1000
     fine_tune_epochs: int = 50  # paper: 50
     oracle_epochs: int = 200  # paper: 200
-    checkpoint: Path | None = None  # merge baselines/ablations into this checkpoint's JSON
+    # Evaluate this checkpoint as the `curve` run (unless curve is retrained) and merge the
+    # baselines/ablations into its JSON.
+    checkpoint: Path | None = None
 
 
-def summarise_runs(runs: list[Run]) -> dict[str, Any]:
-    seps = [r.summary()["separation"] for r in runs]
+def summarise_runs(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Mean ± std over the seeds of one variant, from the run records of ``Run.summary``."""
+
+    def over(split: str) -> dict[str, dict[str, float]]:
+        return {k: mean_std([r[split][k] for r in runs]) for k in runs[0][split]}
+
+    seps = [r["separation"] for r in runs]
+    dota = [r["dota_zero_shot"]["auc_peak_probability"] for r in runs if "dota_zero_shot" in r]
     return {
-        "seeds": [r.seed for r in runs],
-        "test": aggregate(runs, "test"),
-        "shifted": aggregate(runs, "shifted"),
+        "seeds": [r["seed"] for r in runs],
+        "test": over("test"),
+        "shifted": over("shifted"),
         "separation": {
             split: {k: mean_std([s[split][k] for s in seps]) for k in ("mu_cor", "mu_wro")}
             for split in ("test", "shifted")
         },
-        "tau": [r.tau for r in runs],
-        "train_seconds": [round(r.result.seconds, 1) for r in runs],
+        "dota_auc": mean_std(dota),
+        "tau": [r["tau"] for r in runs],
+        "train_seconds": [r["train_seconds"] for r in runs],
     }
+
+
+def finalise(results: dict[str, Any]) -> dict[str, Any]:
+    """Recompute the per-variant summary from the run records (also after merging files)."""
+    by_variant: dict[str, list[dict[str, Any]]] = {}
+    for record in results["runs"]:
+        by_variant.setdefault(record["variant"], []).append(record)
+    results["summary"] = {name: summarise_runs(rs) for name, rs in by_variant.items()}
+    return results
+
+
+def checkpoint_run(path: Path, bench: Benchmark) -> Run:
+    """The shipped checkpoint as the ``curve`` run of an evaluation on the same benchmark."""
+    checkpoint = load_checkpoint(path)
+    prov = checkpoint.meta.get("provenance", {})
+    result = TrainResult(
+        best_epoch=prov.get("best_epoch", 0),
+        best_val_auc=checkpoint.meta.get("metrics", {}).get("val_auc", float("nan")),
+        epochs_run=prov.get("epochs_run", 0),
+        seconds=prov.get("training_wall_seconds", 0.0),
+    )
+    model = checkpoint.model
+    return Run(
+        "curve", prov.get("seed", 0), model, result, checkpoint.config.tau,
+        predict(model, bench.test), predict(model, bench.shifted),
+    )  # fmt: skip
 
 
 def _write(out: Path, results: dict[str, Any]) -> None:
@@ -176,23 +215,21 @@ def evaluate(job: EvaluateJob) -> dict[str, Any]:
         "runs": [],
     }
     runs: dict[str, list[Run]] = {}
+
+    def record(run: Run) -> None:
+        runs.setdefault(run.variant, []).append(run)
+        summary = run.summary()
+        if (figure := dota_figure(run)) is not None:
+            summary["dota_zero_shot"] = figure
+        results["runs"].append(summary)
+        _write(job.out, results)  # partial results survive an interrupted evaluation
+
+    if job.checkpoint is not None and "curve" not in job.variants:
+        record(checkpoint_run(job.checkpoint, bench))
     for variant in job.variants:
         for seed in job.seeds:
-            run = train_run(variant, seed, bench, job.train, config)
-            runs.setdefault(variant, []).append(run)
-            summary = run.summary()
-            if (figure := dota_figure(run)) is not None:
-                summary["dota_zero_shot"] = figure
-            results["runs"].append(summary)
-            _write(job.out, results)  # partial results survive an interrupted evaluation
-    results["summary"] = {name: summarise_runs(rs) for name, rs in runs.items()}
-    for name, summary in results["summary"].items():
-        figures = [
-            r["dota_zero_shot"]["auc_peak_probability"]
-            for r in results["runs"]
-            if r["variant"] == name and "dota_zero_shot" in r
-        ]
-        summary["dota_auc"] = mean_std(figures)
+            record(train_run(variant, seed, bench, job.train, config))
+    finalise(results)
     if job.noise:
         results["noise"] = {
             name: _mean_rows([noise_robustness(r.model, bench.test) for r in runs[name]], "sigma")
@@ -201,11 +238,30 @@ def evaluate(job: EvaluateJob) -> dict[str, Any]:
         }
     if job.adaptation:
         results["adaptation"] = adaptation_results(job, config, runs)
-    _write(job.out, results)
-    (job.out / "evaluation.md").write_text(markdown(results))
-    if job.checkpoint is not None:
-        merge_into_checkpoint(job.checkpoint, results)
+    publish(results, job.out, job.checkpoint)
     return results
+
+
+def publish(results: dict[str, Any], out: Path, checkpoint: Path | None) -> None:
+    _write(out, results)
+    (out / "evaluation.md").write_text(markdown(results))
+    if checkpoint is not None:
+        merge_into_checkpoint(checkpoint, results)
+
+
+def merge_reports(inputs: list[Path], out: Path, checkpoint: Path | None) -> dict[str, Any]:
+    """One report from several ``evaluation.json`` of the same protocol and benchmark."""
+    parts = [json.loads(p.read_text()) for p in inputs]
+    protocols = {(p["protocol"], json.dumps(p["benchmark"], sort_keys=True)) for p in parts}
+    if len(protocols) != 1:
+        raise ValueError("reports to merge must share protocol and benchmark")
+    merged: dict[str, Any] = {k: v for k, v in parts[0].items() if k not in ("runs", "summary")}
+    merged["runs"] = [r for p in parts for r in p["runs"]]
+    for key in ("noise", "adaptation"):
+        merged[key] = {k: v for p in parts for k, v in p.get(key, {}).items()}
+    merged["merged_from"] = [str(p) for p in inputs]
+    publish(finalise(merged), out, checkpoint)
+    return merged
 
 
 def adaptation_results(job: EvaluateJob, config: CurveConfig, runs: dict[str, list[Run]]) -> dict:
