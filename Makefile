@@ -5,7 +5,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install test lint bench-model clean
+.PHONY: install test lint bench-model clean serve openapi
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -25,6 +25,15 @@ test: lint
 
 bench-model: $(STAMP)
 	$(BIN)/python -m bench.model_latency
+
+# Serves CURVE_CHECKPOINT (default weights/curve-v1) on CURVE_HOST:CURVE_PORT
+# (default 127.0.0.1:8000) with the in-process session store; every CURVE_* variable applies.
+serve: $(STAMP)
+	$(BIN)/curve serve
+
+# Regenerates openapi.yaml from the app (a test checks that it matches what the app serves).
+openapi: $(STAMP)
+	$(BIN)/python -m service.openapi openapi.yaml
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -1,0 +1,1 @@
+"""The CURVE inference service: a FastAPI app over a ``curve_core`` checkpoint (SPEC §4)."""

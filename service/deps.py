@@ -1,0 +1,79 @@
+"""Dependencies, defined once and used through ``Annotated`` aliases."""
+
+from __future__ import annotations
+
+import hmac
+from typing import Annotated
+
+from fastapi import Depends, Path, Request, Security
+from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
+
+from service.engine import Engine
+from service.errors import Forbidden, NotReady, Unauthorized
+from service.metrics import ServiceMetrics
+from service.settings import Settings, get_settings
+from service.store.base import SessionStore
+
+SESSION_ID_PATTERN = r"^[A-Za-z0-9._:-]{1,128}$"
+
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+
+
+def get_engine(request: Request) -> Engine:
+    engine: Engine | None = getattr(request.app.state, "engine", None)
+    if engine is None or not engine.running:
+        raise NotReady("the model is not loaded")
+    return engine
+
+
+def get_store(request: Request) -> SessionStore:
+    store: SessionStore | None = getattr(request.app.state, "store", None)
+    if store is None:
+        raise NotReady("the session store is not open")
+    return store
+
+
+def get_metrics(request: Request) -> ServiceMetrics:
+    return request.app.state.metrics
+
+
+EngineDep = Annotated[Engine, Depends(get_engine)]
+StoreDep = Annotated[SessionStore, Depends(get_store)]
+MetricsDep = Annotated[ServiceMetrics, Depends(get_metrics)]
+
+SessionId = Annotated[
+    str,
+    Path(
+        min_length=1,
+        max_length=128,
+        pattern=SESSION_ID_PATTERN,
+        description="1-128 characters of [A-Za-z0-9._:-]",
+        examples=["car-42"],
+    ),
+]
+
+_api_key_header = APIKeyHeader(
+    name="X-API-Key", auto_error=False, description="one of CURVE_API_KEYS (when set)"
+)
+_bearer = HTTPBearer(auto_error=False, description="one of CURVE_API_KEYS (when set)")
+
+
+async def require_api_key(
+    settings: SettingsDep,
+    api_key: Annotated[str | None, Security(_api_key_header)],
+    bearer: Annotated[HTTPAuthorizationCredentials | None, Security(_bearer)],
+) -> None:
+    """With ``CURVE_API_KEYS`` set: no key -> 401, a wrong key -> 403; unset: open."""
+    if not settings.api_keys:
+        return
+    token = api_key or (bearer.credentials if bearer is not None else None)
+    if not token:
+        raise Unauthorized(
+            "send an API key as 'X-API-Key: <key>' or 'Authorization: Bearer <key>'",
+            headers={"WWW-Authenticate": 'Bearer realm="curve"'},
+        )
+    given = token.encode()
+    # Compare with every key, without an early exit, so timing tells nothing about which.
+    matches = [hmac.compare_digest(given, key.encode()) for key in settings.api_keys]
+    if not any(matches):
+        raise Forbidden("the API key is not valid")

@@ -1,0 +1,131 @@
+"""The app factory: middleware, routers, error handlers and the lifespan that loads the model."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from collections.abc import AsyncIterator, Callable
+from typing import Any
+
+from fastapi import Depends, FastAPI
+from fastapi.openapi.utils import get_openapi
+
+from service.deps import require_api_key
+from service.engine import Engine
+from service.errors import PROBLEM_MEDIA_TYPE, install_error_handlers
+from service.metrics import ServiceMetrics
+from service.middleware import BodyLimitMiddleware, MetricsMiddleware
+from service.routers import API_ROUTERS, OPEN_ROUTERS
+from service.settings import Settings, get_settings
+from service.store import SessionStore, create_store
+
+log = logging.getLogger(__name__)
+
+API_VERSION = "1.0.0"
+DESCRIPTION = """\
+Online collision-risk inference with CURVE (uncertainty-guided sparse scene graphs).
+
+Post a client's detections frame by frame to `/v1/sessions/{session_id}/frames`; the service keeps
+a rolling window of the last T frames per session and answers with the collision probability,
+the predictive uncertainty and the sparse scene graph the model reasoned over. `/v1/predict`
+does the same for a window sent at once. Errors are `application/problem+json` (RFC 9457) with
+a `urn:curve:problem:*` type. Configuration: `CURVE_*` environment variables.
+"""
+TAGS = [
+    {"name": "sessions", "description": "Rolling-window sessions, one per client stream."},
+    {"name": "predict", "description": "Stateless prediction over a window."},
+    {"name": "model", "description": "The served checkpoint."},
+    {"name": "health", "description": "Liveness and readiness probes."},
+    {"name": "metrics", "description": "Prometheus exposition."},
+]
+
+
+async def _sweep_forever(store: SessionStore, period_s: float) -> None:
+    while True:
+        await asyncio.sleep(period_s)
+        try:
+            await store.sweep()
+        except Exception:  # a failed sweep is retried at the next period
+            log.exception("session sweep failed")
+
+
+def _problem_only_openapi(app: FastAPI) -> Callable[[], dict[str, Any]]:
+    """FastAPI lists error models under ``application/json`` too; errors are problem+json only."""
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            schema = get_openapi(
+                title=app.title,
+                version=app.version,
+                description=app.description,
+                routes=app.routes,
+                tags=app.openapi_tags,
+            )
+            for operations in schema.get("paths", {}).values():
+                for operation in operations.values():
+                    for status, response in operation.get("responses", {}).items():
+                        content = response.get("content", {})
+                        if status[0] in "45" and PROBLEM_MEDIA_TYPE in content:
+                            content.pop("application/json", None)
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    return openapi
+
+
+def create_app(
+    settings: Settings | None = None, *, clock: Callable[[], float] | None = None
+) -> FastAPI:
+    """Build the app; the checkpoint is loaded when its lifespan starts, not here.
+
+    Args:
+        settings (Settings, optional): overrides the environment (default: ``get_settings()``).
+        clock (Callable[[], float], optional): the session store's monotonic clock (tests).
+    """
+    settings = settings or get_settings()
+    metrics = ServiceMetrics()
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        engine = await asyncio.to_thread(Engine.load, settings, metrics)
+        store = create_store(
+            settings,
+            on_evict=lambda reason: metrics.sessions_evicted.labels(reason=reason).inc(),
+            clock=clock,
+        )
+        await engine.start()
+        period = min(30.0, max(1.0, settings.session_ttl_s / 4))
+        sweeper = asyncio.create_task(_sweep_forever(store, period), name="curve-session-sweep")
+        app.state.engine, app.state.store = engine, store
+        log.info("serving %s %s (window %d)", engine.name, engine.version, engine.window)
+        try:
+            yield
+        finally:
+            app.state.engine = None
+            sweeper.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await sweeper
+            await engine.stop()
+            await store.close()
+            app.state.store = None
+
+    app = FastAPI(
+        title="CURVE risk service",
+        version=API_VERSION,
+        description=DESCRIPTION,
+        openapi_tags=TAGS,
+        lifespan=lifespan,
+    )
+    app.openapi = _problem_only_openapi(app)  # type: ignore[method-assign]
+    app.state.settings, app.state.metrics = settings, metrics
+    app.state.engine = app.state.store = None
+    app.dependency_overrides[get_settings] = lambda: settings
+    install_error_handlers(app)
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    app.add_middleware(MetricsMiddleware, metrics=metrics)  # outermost: sees every answer
+    for router in API_ROUTERS:
+        app.include_router(router, dependencies=[Depends(require_api_key)])
+    for router in OPEN_ROUTERS:
+        app.include_router(router)
+    return app

@@ -1,0 +1,40 @@
+"""Liveness (the process answers) and readiness (model loaded, store reachable)."""
+
+from __future__ import annotations
+
+import logging
+
+from fastapi import APIRouter, Request
+
+from service.errors import NotReady
+from service.routers.responses import problems
+from service.schemas.health import Liveness, Readiness
+
+router = APIRouter(prefix="/health", tags=["health"])
+log = logging.getLogger(__name__)
+
+
+@router.get("/live", response_model=Liveness, summary="The process is up")
+async def live() -> Liveness:
+    return Liveness()
+
+
+@router.get(
+    "/ready",
+    response_model=Readiness,
+    summary="Model loaded and session store reachable",
+    responses=problems(503),
+)
+async def ready(request: Request) -> Readiness:
+    engine = getattr(request.app.state, "engine", None)
+    store = getattr(request.app.state, "store", None)
+    checks = {"model": engine is not None and engine.running, "store": False}
+    if store is not None:
+        try:
+            checks["store"] = await store.ping()
+        except Exception:  # an unreachable store is "not ready", never a 500
+            log.exception("session store ping failed")
+    if not all(checks.values()):
+        failing = ", ".join(name for name, ok in checks.items() if not ok)
+        raise NotReady(f"not ready: {failing}", extensions={"checks": checks})
+    return Readiness(checks=checks)

@@ -1,0 +1,33 @@
+"""Stateless prediction over 1..T frames."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from service import sessions as usecases
+from service.deps import EngineDep
+from service.graphs import frame_graph, graph_stats, window_info
+from service.routers.responses import AUTH, problems
+from service.schemas.common import ModelRef
+from service.schemas.predict import PredictRequest, PredictResponse
+
+router = APIRouter(prefix="/v1", tags=["predict"])
+
+
+@router.post(
+    "/predict",
+    response_model=PredictResponse,
+    summary="Predict over a window of frames without a session",
+    responses=problems(*AUTH, 413, 422, 503),
+)
+async def predict(request: PredictRequest, engine: EngineDep) -> PredictResponse:
+    result = await usecases.predict_window(engine, [f.to_core() for f in request.frames])
+    return PredictResponse(
+        collision_probability=result.collision_probability,
+        uncertainty=result.uncertainty,
+        uncertain=result.uncertain,
+        window=window_info(len(result.frames), engine.window),
+        frames=[frame_graph(f) for f in result.frames],
+        stats=graph_stats(result.frames),
+        model=ModelRef(name=engine.name, version=engine.version),
+    )

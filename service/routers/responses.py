@@ -1,0 +1,37 @@
+"""OpenAPI ``responses`` entries for the problem documents a route may answer with."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from service.errors import PROBLEM_MEDIA_TYPE
+from service.schemas.problem import Problem
+
+_DESCRIPTIONS = {
+    401: "No API key (CURVE_API_KEYS is set)",
+    403: "Unknown API key",
+    404: "Unknown session",
+    409: "frame_index not after the session's last frame",
+    413: "Body larger than CURVE_MAX_BODY_BYTES",
+    422: "Invalid input: unknown category, non-finite number, bad box, too many detections, "
+    "bad session id",
+    429: "Too many requests pending for this session (Retry-After)",
+    503: "Overloaded, session capacity reached, or not ready (Retry-After)",
+}
+_RETRY_AFTER = {"Retry-After": {"description": "seconds to wait", "schema": {"type": "integer"}}}
+
+
+def problems(*statuses: int) -> dict[int | str, dict[str, Any]]:
+    """``responses=`` for FastAPI: each status as a :class:`Problem` in problem+json."""
+    return {
+        status: {
+            "model": Problem,
+            "description": _DESCRIPTIONS[status],
+            "content": {PROBLEM_MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/Problem"}}},
+            **({"headers": _RETRY_AFTER} if status in (429, 503) else {}),
+        }
+        for status in statuses
+    }
+
+
+AUTH = (401, 403)

@@ -1,0 +1,93 @@
+"""Session use cases: post a frame, predict a stateless window. Routes call these."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from curve_core.features import Frame
+from service.engine import Engine, JobResult, PreparedFrame
+from service.errors import FrameOutOfOrder, InvalidInput
+from service.store.base import FrameRecord, SessionState, SessionStore
+
+
+@dataclass(frozen=True)
+class WindowPrediction:
+    """A prediction over a window of frames (oldest first)."""
+
+    frames: tuple[FrameRecord, ...]
+    collision_probability: float
+    uncertainty: float
+    uncertain: bool
+
+
+def _record(prepared: PreparedFrame, result: JobResult, k: int) -> FrameRecord:
+    return FrameRecord(
+        frame_index=prepared.frame_index,
+        timestamp=prepared.timestamp,
+        width=prepared.width,
+        height=prepared.height,
+        nodes=prepared.nodes,
+        embedding=result.embeddings[k],
+        edges=result.edges[k],
+    )
+
+
+async def post_frame(
+    store: SessionStore, engine: Engine, session_id: str, frame: Frame
+) -> SessionState:
+    """Add one frame to a session (creating it) and predict over its window.
+
+    Only the new frame is encoded; the frames before it contribute their cached embeddings.
+    Nothing is written unless the whole step succeeds.
+
+    Raises:
+        InvalidInput: the frame breaks a limit (before the session is touched).
+        FrameOutOfOrder: ``frame_index`` is not above the session's last one.
+        SessionBusy, SessionCapacityExceeded, Overloaded, InferenceTimeout: retry later.
+    """
+    prepared = engine.prepare(frame)
+    async with store.lock(session_id):
+        state = await store.get(session_id)
+        if state is not None and frame.frame_index <= state.last_frame_index:
+            raise FrameOutOfOrder(
+                f"frame_index {frame.frame_index} is not after the session's last frame "
+                f"{state.last_frame_index}",
+                extensions={"last_frame_index": state.last_frame_index},
+            )
+        if state is None:
+            await store.reserve(session_id)
+            state = SessionState.new(session_id, store.now())
+        result = await engine.infer([prepared.features], state.history(engine.window))
+        new_state = state.with_frame(
+            _record(prepared, result, 0),
+            engine.window,
+            probability=result.probability,
+            uncertainty=result.uncertainty,
+            uncertain=engine.is_uncertain(result.uncertainty),
+            now=store.now(),
+        )
+        await store.put(new_state)
+    return new_state
+
+
+async def predict_window(engine: Engine, frames: Sequence[Frame]) -> WindowPrediction:
+    """Stateless: encode 1..T frames (strictly increasing ``frame_index``) and predict."""
+    if not 1 <= len(frames) <= engine.window:
+        raise InvalidInput(f"frames must hold 1 to {engine.window} frames, got {len(frames)}")
+    for k in range(1, len(frames)):
+        if frames[k].frame_index <= frames[k - 1].frame_index:
+            raise InvalidInput(
+                f"frames[{k}].frame_index {frames[k].frame_index} is not above "
+                f"frames[{k - 1}].frame_index {frames[k - 1].frame_index}"
+            )
+    prepared = [engine.prepare(f) for f in frames]
+    result = await engine.infer([p.features for p in prepared], np.zeros((0, 0), np.float32))
+    return WindowPrediction(
+        frames=tuple(_record(p, result, k) for k, p in enumerate(prepared)),
+        collision_probability=result.probability,
+        uncertainty=result.uncertainty,
+        uncertain=engine.is_uncertain(result.uncertainty),
+    )

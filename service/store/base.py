@@ -1,0 +1,212 @@
+"""The session store interface and its plain-data records.
+
+A session is a rolling window of the last T frames a client posted. Each frame keeps what the
+model computed for it (its graph embedding and kept edges), so a new frame is encoded alone and
+only the temporal module re-runs over the window. Records are plain data -- ints, floats,
+strings, tuples and one float32 vector per frame -- with ``to_dict``/``from_dict``, so a shared
+store (Redis, a later issue) can serialise them without knowing the model.
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Callable
+from contextlib import AbstractAsyncContextManager
+from dataclasses import dataclass, replace
+from typing import Any, NamedTuple
+
+import numpy as np
+
+
+class NodeRecord(NamedTuple):
+    """A graph node: anchors first; ``bbox`` in pixels of the frame's image."""
+
+    category: str
+    bbox: tuple[float, float, float, float]
+    anchor: bool
+    track_id: int | None
+    name: str | None
+
+
+class EdgeRecord(NamedTuple):
+    """A kept, typed edge between node indices (as :class:`curve_core.model.outputs.Edge`)."""
+
+    source: int
+    target: int
+    type: int
+    score: float
+    sigma: float
+    weight: float
+
+
+def _frozen_vector(values: Any) -> np.ndarray:
+    vec = np.array(values, dtype=np.float32).reshape(-1)
+    vec.flags.writeable = False
+    return vec
+
+
+@dataclass(frozen=True)
+class FrameRecord:
+    """One posted frame with its cached encoding: ``embedding`` is ``float32 (D,)``."""
+
+    frame_index: int
+    timestamp: float | None
+    width: int
+    height: int
+    nodes: tuple[NodeRecord, ...]
+    embedding: np.ndarray
+    edges: tuple[EdgeRecord, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "embedding", _frozen_vector(self.embedding))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "frame_index": self.frame_index,
+            "timestamp": self.timestamp,
+            "width": self.width,
+            "height": self.height,
+            "nodes": [list(n) for n in self.nodes],
+            "embedding": self.embedding.tolist(),
+            "edges": [list(e) for e in self.edges],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> FrameRecord:
+        return cls(
+            frame_index=int(data["frame_index"]),
+            timestamp=data["timestamp"],
+            width=int(data["width"]),
+            height=int(data["height"]),
+            nodes=tuple(NodeRecord(c, tuple(b), bool(a), t, n) for c, b, a, t, n in data["nodes"]),
+            embedding=_frozen_vector(data["embedding"]),
+            edges=tuple(EdgeRecord(*e) for e in data["edges"]),
+        )
+
+
+@dataclass(frozen=True)
+class SessionState:
+    """A session's window (oldest frame first) and its latest prediction.
+
+    ``updated_at`` is the store clock's time of the last posted frame: idle TTL and
+    least-recently-used eviction both count from it.
+    """
+
+    session_id: str
+    frames: tuple[FrameRecord, ...]
+    collision_probability: float
+    uncertainty: float
+    uncertain: bool
+    created_at: float
+    updated_at: float
+
+    @property
+    def last_frame_index(self) -> int:
+        return self.frames[-1].frame_index
+
+    def history(self, capacity: int) -> np.ndarray:
+        """Embeddings of the frames a new frame's window keeps, ``float32 (<= capacity-1, D)``."""
+        kept = self.frames[max(0, len(self.frames) - (capacity - 1)) :] if capacity > 1 else ()
+        return np.stack([f.embedding for f in kept]) if kept else np.zeros((0, 0), np.float32)
+
+    def with_frame(
+        self,
+        frame: FrameRecord,
+        capacity: int,
+        *,
+        probability: float,
+        uncertainty: float,
+        uncertain: bool,
+        now: float,
+    ) -> SessionState:
+        """A new state with ``frame`` appended and the window cut to ``capacity`` frames."""
+        frames = (*self.frames, frame)[-capacity:]
+        return replace(
+            self,
+            frames=frames,
+            collision_probability=probability,
+            uncertainty=uncertainty,
+            uncertain=uncertain,
+            updated_at=now,
+        )
+
+    @classmethod
+    def new(cls, session_id: str, now: float) -> SessionState:
+        """An empty session (never stored empty: the first frame is added before ``put``)."""
+        return cls(session_id, (), 0.0, 0.0, False, created_at=now, updated_at=now)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "session_id": self.session_id,
+            "frames": [f.to_dict() for f in self.frames],
+            "collision_probability": self.collision_probability,
+            "uncertainty": self.uncertainty,
+            "uncertain": self.uncertain,
+            "created_at": self.created_at,
+            "updated_at": self.updated_at,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SessionState:
+        return cls(
+            session_id=data["session_id"],
+            frames=tuple(FrameRecord.from_dict(f) for f in data["frames"]),
+            collision_probability=float(data["collision_probability"]),
+            uncertainty=float(data["uncertainty"]),
+            uncertain=bool(data["uncertain"]),
+            created_at=float(data["created_at"]),
+            updated_at=float(data["updated_at"]),
+        )
+
+
+EvictionHook = Callable[[str], None]  # called with the reason: "ttl" or "capacity"
+
+
+class SessionStore(abc.ABC):
+    """Where sessions live between requests. Every method is async (a network store's are).
+
+    Contract:
+        - :meth:`lock` serialises requests to one session (held across read, inference and
+          write); it raises :class:`service.errors.SessionBusy` when too many wait already.
+        - :meth:`get` never returns a session idle for longer than the TTL (it is evicted,
+          reason ``ttl``).
+        - :meth:`reserve` makes room for a session that does not exist yet, evicting the least
+          recently used idle one (reason ``capacity``) or raising
+          :class:`service.errors.SessionCapacityExceeded`; it changes nothing when the session
+          exists or there is room.
+        - :meth:`put` stores a state whole (a session is never half-written).
+    """
+
+    @abc.abstractmethod
+    def lock(self, session_id: str) -> AbstractAsyncContextManager[None]: ...
+
+    @abc.abstractmethod
+    async def get(self, session_id: str) -> SessionState | None: ...
+
+    @abc.abstractmethod
+    async def put(self, state: SessionState) -> None: ...
+
+    @abc.abstractmethod
+    async def delete(self, session_id: str) -> bool:
+        """Remove a session; whether it existed."""
+
+    @abc.abstractmethod
+    async def reserve(self, session_id: str) -> None: ...
+
+    @abc.abstractmethod
+    async def count(self) -> int: ...
+
+    @abc.abstractmethod
+    async def sweep(self) -> int:
+        """Evict every session idle past the TTL; how many were evicted."""
+
+    @abc.abstractmethod
+    async def ping(self) -> bool:
+        """Whether the store is reachable (readiness)."""
+
+    @abc.abstractmethod
+    def now(self) -> float:
+        """The store's clock (monotonic seconds; injected in tests)."""
+
+    async def close(self) -> None:  # noqa: B027 - optional hook, nothing to release by default
+        """Release connections (nothing to do for the in-process store)."""

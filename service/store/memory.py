@@ -1,0 +1,146 @@
+"""The in-process session store: a dict in LRU order, idle TTL, capacity and per-session locks."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections import OrderedDict
+from collections.abc import AsyncIterator, Callable
+from contextlib import AbstractAsyncContextManager, asynccontextmanager
+from dataclasses import dataclass, field
+
+from service.errors import SessionBusy, SessionCapacityExceeded
+from service.store.base import EvictionHook, SessionState, SessionStore
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class _LockEntry:
+    lock: asyncio.Lock = field(default_factory=asyncio.Lock)
+    users: int = 0  # the holder plus the waiters
+
+
+class MemoryStore(SessionStore):
+    """Sessions of one process, in least-recently-posted-first order.
+
+    Args:
+        ttl_s (float): idle time after which a session is evicted (reason ``ttl``).
+        max_sessions (int): capacity; a new session evicts the least recently used one
+            (reason ``capacity``) that is idle for ``min_idle_s`` and not locked.
+        min_idle_s (float): a session posted to more recently is never evicted for capacity.
+        max_pending (int): requests that may wait for one session's lock.
+        retry_after_s (int): ``Retry-After`` of the 429/503 refusals.
+        on_evict (Callable[[str], None], optional): called with the reason of each eviction.
+        clock (Callable[[], float], optional): monotonic seconds (default: ``time.monotonic``).
+    """
+
+    def __init__(
+        self,
+        *,
+        ttl_s: float,
+        max_sessions: int,
+        min_idle_s: float = 0.0,
+        max_pending: int = 8,
+        retry_after_s: int = 1,
+        on_evict: EvictionHook | None = None,
+        clock: Callable[[], float] | None = None,
+    ) -> None:
+        if ttl_s <= 0 or max_sessions < 1 or max_pending < 1:
+            raise ValueError("ttl_s must be > 0, max_sessions and max_pending >= 1")
+        self.ttl_s, self.max_sessions, self.min_idle_s = ttl_s, max_sessions, min_idle_s
+        self.max_pending, self.retry_after_s = max_pending, retry_after_s
+        self._on_evict = on_evict or (lambda reason: None)
+        self._clock = clock or time.monotonic
+        self._sessions: OrderedDict[str, SessionState] = OrderedDict()
+        self._locks: dict[str, _LockEntry] = {}
+
+    def now(self) -> float:
+        return self._clock()
+
+    def lock(self, session_id: str) -> AbstractAsyncContextManager[None]:
+        return self._lock(session_id)
+
+    @asynccontextmanager
+    async def _lock(self, session_id: str) -> AsyncIterator[None]:
+        entry = self._locks.setdefault(session_id, _LockEntry())
+        if entry.users > self.max_pending:
+            raise SessionBusy(
+                f"session {session_id!r} already has {entry.users} requests in flight",
+                retry_after_s=self.retry_after_s,
+            )
+        entry.users += 1
+        try:
+            async with entry.lock:
+                yield
+        finally:
+            entry.users -= 1
+            if entry.users == 0:
+                del self._locks[session_id]
+
+    def _locked(self, session_id: str) -> bool:
+        entry = self._locks.get(session_id)
+        return entry is not None and entry.users > 0
+
+    def _expired(self, state: SessionState, now: float) -> bool:
+        return now - state.updated_at > self.ttl_s
+
+    def _evict(self, session_id: str, reason: str) -> None:
+        del self._sessions[session_id]
+        log.info("evicted session %r (%s)", session_id, reason)
+        self._on_evict(reason)
+
+    async def get(self, session_id: str) -> SessionState | None:
+        state = self._sessions.get(session_id)
+        if state is not None and self._expired(state, self.now()):
+            self._evict(session_id, "ttl")
+            return None
+        return state
+
+    async def put(self, state: SessionState) -> None:
+        self._sessions[state.session_id] = state
+        self._sessions.move_to_end(state.session_id)
+        # reserve() made room before inference; concurrent new sessions can still overshoot.
+        while len(self._sessions) > self.max_sessions:
+            victim = next((s for s in self._sessions if not self._locked(s)), None)
+            if victim is None or victim == state.session_id:
+                break
+            self._evict(victim, "capacity")
+
+    async def delete(self, session_id: str) -> bool:
+        return self._sessions.pop(session_id, None) is not None
+
+    async def reserve(self, session_id: str) -> None:
+        if session_id in self._sessions:
+            return
+        await self.sweep()
+        if len(self._sessions) < self.max_sessions:
+            return
+        now = self.now()
+        for candidate, state in self._sessions.items():  # least recently posted first
+            if now - state.updated_at < self.min_idle_s:
+                break  # every later session is even more recent
+            if not self._locked(candidate):
+                self._evict(candidate, "capacity")
+                return
+        raise SessionCapacityExceeded(
+            f"all {self.max_sessions} sessions are active; retry later or delete a session",
+            retry_after_s=self.retry_after_s,
+        )
+
+    async def count(self) -> int:
+        return len(self._sessions)
+
+    async def sweep(self) -> int:
+        now, evicted = self.now(), 0
+        while self._sessions:
+            oldest_id, oldest = next(iter(self._sessions.items()))
+            if not self._expired(oldest, now):
+                break
+            self._evict(oldest_id, "ttl")
+            evicted += 1
+        return evicted
+
+    async def ping(self) -> bool:
+        return True

@@ -1,0 +1,88 @@
+"""Test helpers of the service suite: the small config, frame makers, the reference model run."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from curve_core.batching import sequences_to_tensors
+from curve_core.features import Detection, Frame, frame_features
+from curve_core.model.curve import CurveModel
+from service.replay import frame_to_json
+
+WINDOW = 4
+SMALL = dict(
+    window=WINDOW,
+    node_latent_dim=16,
+    encoder_hidden=32,
+    num_relations=6,
+    num_prototypes=8,
+    gate_hidden=8,
+    attention_dim=8,
+    score_hidden=16,
+    gcn_hidden=24,
+    temporal_in=16,
+    lstm_hidden=8,
+    head_hidden=16,
+)
+DETECTED = ("car", "car", "car", "moto", "bicycle", "ped", "light", "sign")
+
+
+def random_frame(
+    rng: np.random.Generator, index: int, width: int = 128, height: int = 72, max_det: int = 6
+) -> Frame:
+    """A plausible detector frame: 0..max_det boxes inside the image."""
+    detections = []
+    for k in range(int(rng.integers(0, max_det + 1))):
+        w, h = rng.uniform(2, width / 3), rng.uniform(2, height / 2)
+        x, y = rng.uniform(0, width - w), rng.uniform(0, height - h)
+        box = tuple(float(round(v, 1)) for v in (x, y, x + w, y + h))
+        detections.append(Detection(str(rng.choice(DETECTED)), box, track_id=k))  # type: ignore[arg-type]
+    return Frame(width, height, detections, frame_index=index, timestamp=index / 10)
+
+
+def random_sequence(seed: int, length: int, **kwargs: Any) -> list[Frame]:
+    rng = np.random.default_rng(seed)
+    return [random_frame(rng, i, **kwargs) for i in range(length)]
+
+
+def domain_windows(preset: str, seed: int, num_windows: int) -> list[list[Frame]]:
+    """``num_windows`` windows of T frames from the generator's ``preset``."""
+    from curve_core.sim import generate_sequences, get_preset
+
+    config = get_preset(preset, seed=seed, num_sequences=num_windows, window=WINDOW)
+    return [list(seq.frames) for seq in generate_sequences(config)]
+
+
+def reference_frames(num_windows: int) -> list[list[Frame]]:
+    """The reference sample: ``source`` windows at seed 123."""
+    return domain_windows("source", 123, num_windows)
+
+
+@torch.no_grad()
+def model_outputs(model: CurveModel, windows: list[list[Frame]]) -> tuple[np.ndarray, np.ndarray]:
+    """Eval-mode (uncertainty, probability) of ``model.forward`` on each window."""
+    feats = [[frame_features(f, model.config.anchors) for f in w] for w in windows]
+    x, node_mask, frame_mask = sequences_to_tensors(feats, model.config.window)
+    out, _ = model(x, node_mask, frame_mask)
+    return out.prediction.uncertainty.numpy(), out.prediction.probability.numpy()
+
+
+class FakeClock:
+    """A monotonic clock that only moves when told to."""
+
+    def __init__(self) -> None:
+        self.t = 1000.0
+
+    def __call__(self) -> float:
+        return self.t
+
+    def advance(self, seconds: float) -> None:
+        self.t += seconds
+
+
+def frame_json(frame: Frame, **changes: Any) -> dict[str, Any]:
+    """The API body of ``frame``, with top-level fields replaced by ``changes``."""
+    return {**frame_to_json(frame), **changes}

@@ -1,0 +1,298 @@
+"""Eviction (TTL, capacity), overload (queue, session busy), per-session serialisation, auth."""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+import time
+from collections.abc import AsyncIterator, Callable
+from contextlib import asynccontextmanager
+from typing import Any
+
+import httpx
+import pytest
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+from prometheus_client.parser import text_string_to_metric_families
+from service_helpers import WINDOW, FakeClock, frame_json, random_sequence
+
+from service.main import create_app
+from service.settings import Settings
+
+FRAMES = [frame_json(f) for f in random_sequence(11, 8)]
+
+
+def frame(index: int) -> dict[str, Any]:
+    return {**FRAMES[index % len(FRAMES)], "frame_index": index}
+
+
+def sample(client: TestClient | None, text: str | None, name: str, **labels: str) -> float:
+    """One sample's value from ``/metrics``."""
+    text = text if text is not None else client.get("/metrics").text  # type: ignore[union-attr]
+    for family in text_string_to_metric_families(text):
+        for s in family.samples:
+            if s.name == name and all(s.labels.get(k) == v for k, v in labels.items()):
+                return s.value
+    raise KeyError(name)
+
+
+# --------------------------------------------------------------------------- eviction
+def test_idle_sessions_expire_after_the_ttl(make_client, clock: FakeClock) -> None:
+    client = make_client(session_ttl_s=30)
+    assert client.post("/v1/sessions/a/frames", json=frame(3)).status_code == 200
+    clock.advance(29)
+    assert client.get("/v1/sessions/a").status_code == 200  # reading does not refresh it
+    clock.advance(2)
+    assert client.get("/v1/sessions/a").status_code == 404
+    assert sample(client, None, "curve_sessions_evicted_total", reason="ttl") == 1
+
+    # A later post starts a new session: its frame indices start over.
+    body = client.post("/v1/sessions/a/frames", json=frame(0)).json()
+    assert body["window"]["frames"] == 1
+
+    client.post("/v1/sessions/b/frames", json=frame(0))
+    clock.advance(31)  # nobody asks for b or a: the scrape's sweep expires them
+    text = client.get("/metrics").text
+    assert sample(None, text, "curve_sessions_evicted_total", reason="ttl") == 3
+    assert sample(None, text, "curve_sessions_active") == 0
+
+
+def test_capacity_evicts_the_least_recently_used_session(make_client, clock: FakeClock) -> None:
+    client = make_client(max_sessions=2, session_min_idle_s=5, retry_after_s=3)
+    client.post("/v1/sessions/a/frames", json=frame(0))
+    client.post("/v1/sessions/b/frames", json=frame(0))
+
+    refused = client.post("/v1/sessions/c/frames", json=frame(0))  # a and b are live streams
+    assert refused.status_code == 503
+    assert refused.headers["retry-after"] == "3"
+    assert refused.json()["type"] == "urn:curve:problem:session-capacity"
+    assert client.get("/v1/sessions/c").status_code == 404  # nothing was created
+
+    clock.advance(6)
+    client.post("/v1/sessions/a/frames", json=frame(1))  # a is used again, b is not
+    clock.advance(6)
+    assert client.post("/v1/sessions/c/frames", json=frame(0)).status_code == 200
+    assert client.get("/v1/sessions/b").status_code == 404  # least recently used: evicted
+    assert client.get("/v1/sessions/a").json()["window"]["frames"] == 2
+    text = client.get("/metrics").text
+    assert sample(None, text, "curve_sessions_evicted_total", reason="capacity") == 1
+    assert sample(None, text, "curve_requests_rejected_total", reason="session_capacity") == 1
+    assert sample(None, text, "curve_sessions_active") == 2
+
+
+# --------------------------------------------------------------------------- auth
+@pytest.mark.parametrize(
+    ("headers", "status"),
+    [
+        ({}, 401),
+        ({"X-API-Key": "wrong"}, 403),
+        ({"Authorization": "Bearer wrong"}, 403),
+        ({"Authorization": "Basic a2V5LW9uZQ=="}, 401),
+        ({"X-API-Key": "key-one"}, 200),
+        ({"Authorization": "Bearer key-two"}, 200),
+    ],
+)
+def test_api_keys(make_client, headers: dict[str, str], status: int) -> None:
+    client = make_client(api_keys=("key-one", "key-two"))
+    for method, path, body in (
+        ("post", "/v1/sessions/k/frames", frame(0)),
+        ("get", "/v1/model", None),
+        ("post", "/v1/predict", {"frames": [frame(0)]}),
+    ):
+        kwargs = {"json": body} if body is not None else {}
+        response = getattr(client, method)(path, headers=headers, **kwargs)
+        assert response.status_code == status, response.text
+        if status in (401, 403):
+            slug = "unauthorized" if status == 401 else "forbidden"
+            assert response.json()["type"] == f"urn:curve:problem:{slug}"
+    # Probes and metrics stay open for the orchestrator and the scraper.
+    for path in ("/health/live", "/health/ready", "/metrics"):
+        assert client.get(path).status_code == 200
+
+
+def test_api_keys_from_the_environment(monkeypatch, checkpoint_path) -> None:
+    monkeypatch.setenv("CURVE_API_KEYS", "k1, k2")
+    monkeypatch.setenv("CURVE_CHECKPOINT", str(checkpoint_path))
+    settings = Settings()
+    assert settings.api_keys == ("k1", "k2")
+    with TestClient(create_app(settings)) as client:
+        assert client.get("/v1/model").status_code == 401
+        assert client.get("/v1/model", headers={"X-API-Key": "k2"}).status_code == 200
+
+
+# --------------------------------------------------------------------------- async helpers
+@pytest.fixture
+def anyio_backend() -> str:
+    return "asyncio"
+
+
+@asynccontextmanager
+async def running(app: FastAPI) -> AsyncIterator[httpx.AsyncClient]:
+    """The app with its lifespan, behind an in-process async client."""
+    async with app.router.lifespan_context(app):
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://test") as client:
+            yield client
+
+
+def slow_compute(app: FastAPI, delay_s: float) -> None:
+    engine = app.state.engine
+    compute = engine.compute
+
+    def slow(jobs: Any) -> Any:
+        time.sleep(delay_s)
+        return compute(jobs)
+
+    engine.compute = slow
+
+
+class Gate:
+    """Blocks the inference thread inside ``compute`` until opened."""
+
+    def __init__(self, app: FastAPI) -> None:
+        self.entered, self.opened = threading.Event(), threading.Event()
+        engine = app.state.engine
+        compute = engine.compute
+
+        def gated(jobs: Any) -> Any:
+            self.entered.set()
+            self.opened.wait(10)
+            return compute(jobs)
+
+        engine.compute = gated
+
+
+async def until(condition: Callable[[], bool], timeout_s: float = 5.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, "condition not reached"
+        await asyncio.sleep(0.001)
+
+
+# --------------------------------------------------------------------------- overload
+@pytest.mark.anyio
+async def test_full_queue_is_503_with_retry_after(make_settings) -> None:
+    app = create_app(make_settings(queue_max_size=1, retry_after_s=2))
+    async with running(app) as client:
+        gate = Gate(app)
+        first = asyncio.create_task(client.post("/v1/sessions/a/frames", json=frame(0)))
+        await asyncio.to_thread(gate.entered.wait, 5)  # a is on the worker
+        queued = asyncio.create_task(client.post("/v1/sessions/b/frames", json=frame(0)))
+        await until(lambda: app.state.engine._queue.full())  # b waits in the queue
+        refused = await client.post("/v1/sessions/c/frames", json=frame(0))
+        assert refused.status_code == 503
+        assert refused.headers["retry-after"] == "2"
+        assert refused.json()["type"] == "urn:curve:problem:overloaded"
+        refused_predict = await client.post("/v1/predict", json={"frames": [frame(0)]})
+        assert refused_predict.status_code == 503
+        gate.opened.set()
+        assert (await first).status_code == 200
+        assert (await queued).status_code == 200
+        assert (await client.get("/v1/sessions/c")).status_code == 404
+        text = (await client.get("/metrics")).text
+        assert sample(None, text, "curve_requests_rejected_total", reason="queue_full") == 2
+
+
+@pytest.mark.anyio
+async def test_too_many_waiting_on_one_session_is_429(make_settings) -> None:
+    app = create_app(make_settings(session_max_pending=1))
+    async with running(app) as client:
+        store = app.state.store
+        async with store.lock("busy"):  # as if a post to "busy" were in flight
+            waiting = asyncio.create_task(client.post("/v1/sessions/busy/frames", json=frame(0)))
+            await until(lambda: store._locks["busy"].users == 2)
+            refused = await client.post("/v1/sessions/busy/frames", json=frame(1))
+            assert refused.status_code == 429
+            assert refused.json()["type"] == "urn:curve:problem:session-busy"
+            assert "retry-after" in refused.headers
+            other = await client.post("/v1/sessions/other/frames", json=frame(0))
+            assert other.status_code == 200  # other sessions are not held up
+        assert (await waiting).status_code == 200
+        info = (await client.get("/v1/sessions/busy")).json()
+        assert info["last_frame_index"] == 0
+
+
+@pytest.mark.anyio
+async def test_inference_timeout_is_503(make_settings) -> None:
+    app = create_app(make_settings(inference_timeout_s=0.05))
+    async with running(app) as client:
+        gate = Gate(app)
+        response = await client.post("/v1/sessions/slow/frames", json=frame(0))
+        assert response.status_code == 503
+        assert response.json()["type"] == "urn:curve:problem:inference-timeout"
+        gate.opened.set()
+        assert (await client.get("/v1/sessions/slow")).status_code == 404
+
+
+# --------------------------------------------------------------------------- serialisation
+@pytest.mark.anyio
+async def test_concurrent_posts_to_one_session_do_not_interleave(make_settings) -> None:
+    app = create_app(make_settings())
+    async with running(app) as client:
+        slow_compute(app, 0.01)  # without the session lock every post would read an empty session
+        responses = await asyncio.gather(
+            *(client.post("/v1/sessions/one/frames", json=frame(i)) for i in range(WINDOW - 1))
+        )
+        accepted = [r.json()["frame_index"] for r in responses if r.status_code == 200]
+        assert all(r.status_code in (200, 409) for r in responses)
+        graph = (await client.get("/v1/sessions/one/graph")).json()
+        held = [g["frame_index"] for g in graph["frames"]]
+        assert held == sorted(accepted)  # every accepted frame is in the window, in order
+        assert len(accepted) >= 1
+
+
+@pytest.mark.anyio
+async def test_cross_session_batches_give_the_unbatched_answers(make_settings) -> None:
+    sessions = [f"s{i}" for i in range(4)]
+    answers = {}
+    for batch_size, wait_ms in ((1, 0.0), (4, 200.0)):
+        app = create_app(make_settings(batch_max_size=batch_size, batch_max_wait_ms=wait_ms))
+        async with running(app) as client:
+            for k in range(2):
+                responses = await asyncio.gather(
+                    *(
+                        client.post(f"/v1/sessions/{s}/frames", json=frame(k + 3 * i))
+                        for i, s in enumerate(sessions)
+                    )
+                )
+                assert all(r.status_code == 200 for r in responses)
+            answers[batch_size] = {
+                s: (await client.get(f"/v1/sessions/{s}")).json() for s in sessions
+            }
+            text = (await client.get("/metrics")).text
+            batches = sample(None, text, "curve_batch_size_count")
+            jobs = sample(None, text, "curve_batch_size_sum")
+            assert jobs == 8
+            assert batches == (8 if batch_size == 1 else pytest.approx(2, abs=1))
+    for s in sessions:
+        for key in ("collision_probability", "uncertainty"):
+            assert answers[4][s][key] == pytest.approx(answers[1][s][key], abs=1e-5)
+
+
+# --------------------------------------------------------------------------- readiness
+@pytest.mark.anyio
+async def test_not_ready_before_startup_and_when_the_store_is_down(make_settings) -> None:
+    app = create_app(make_settings())
+    transport = httpx.ASGITransport(app=app)  # no lifespan: the model is not loaded
+    async with httpx.AsyncClient(transport=transport, base_url="http://test") as client:
+        assert (await client.get("/health/live")).status_code == 200
+        ready = await client.get("/health/ready")
+        assert ready.status_code == 503
+        assert ready.json()["checks"] == {"model": False, "store": False}
+        for response in (
+            await client.get("/v1/model"),
+            await client.post("/v1/sessions/a/frames", json=frame(0)),
+        ):
+            assert response.status_code == 503
+            assert response.json()["type"] == "urn:curve:problem:not-ready"
+
+    async with running(app) as client:
+        assert (await client.get("/health/ready")).status_code == 200
+
+        async def down() -> bool:
+            raise ConnectionError("store unreachable")
+
+        app.state.store.ping = down
+        ready = await client.get("/health/ready")
+        assert ready.status_code == 503
+        assert ready.json()["checks"] == {"model": True, "store": False}

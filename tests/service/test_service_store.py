@@ -1,0 +1,130 @@
+"""The in-process store and its plain-data records."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+
+import numpy as np
+import pytest
+from service_helpers import FakeClock
+
+from service.errors import SessionBusy, SessionCapacityExceeded
+from service.store.base import EdgeRecord, FrameRecord, NodeRecord, SessionState
+from service.store.memory import MemoryStore
+
+
+@pytest.fixture
+def anyio_backend() -> str:
+    return "asyncio"
+
+
+def record(index: int, dim: int = 3) -> FrameRecord:
+    return FrameRecord(
+        frame_index=index,
+        timestamp=index / 10,
+        width=128,
+        height=72,
+        nodes=(
+            NodeRecord("ego_car", (54.0, 62.0, 74.0, 72.0), True, None, "ego"),
+            NodeRecord("car", (1.0, 2.0, 3.0, 4.0), False, 7, None),
+        ),
+        embedding=np.arange(dim, dtype=np.float32) + index,
+        edges=(EdgeRecord(1, 0, 2, 0.9, 0.4, 1.0),),
+    )
+
+
+def state(session_id: str, frames: int, now: float = 0.0, capacity: int = 4) -> SessionState:
+    s = SessionState.new(session_id, now)
+    for k in range(frames):
+        s = s.with_frame(
+            record(k), capacity, probability=0.5, uncertainty=0.3, uncertain=False, now=now
+        )
+    return s
+
+
+def test_records_survive_a_json_round_trip() -> None:
+    original = state("a", 3)
+    restored = SessionState.from_dict(json.loads(json.dumps(original.to_dict())))
+    assert restored.session_id == original.session_id
+    assert restored.last_frame_index == 2
+    for a, b in zip(restored.frames, original.frames, strict=True):
+        assert a.nodes == b.nodes and a.edges == b.edges
+        assert a.embedding.dtype == np.float32
+        np.testing.assert_array_equal(a.embedding, b.embedding)
+
+
+def test_the_window_keeps_the_last_T_frames_and_their_history() -> None:
+    s = state("a", 6, capacity=4)
+    assert [f.frame_index for f in s.frames] == [2, 3, 4, 5]
+    history = s.history(4)  # what the next frame's window keeps: the last 3
+    np.testing.assert_array_equal(history[:, 0], [3, 4, 5])
+    assert state("b", 1).history(4).shape == (1, 3)
+    assert state("c", 2).history(1).shape[0] == 0
+    with pytest.raises(ValueError):
+        s.frames[0].embedding[0] = 1.0  # cached embeddings are read-only
+
+
+@pytest.mark.anyio
+async def test_ttl_lru_and_capacity() -> None:
+    clock, evicted = FakeClock(), []
+    store = MemoryStore(
+        ttl_s=10, max_sessions=2, min_idle_s=3, on_evict=evicted.append, clock=clock
+    )
+    await store.put(state("a", 1, clock()))
+    clock.advance(2)
+    await store.put(state("b", 1, clock()))
+    clock.advance(2)
+    await store.reserve("a")  # exists: nothing to do
+    await store.reserve("c")  # evicts a, the least recently posted, idle 4 s
+    assert evicted == ["capacity"]
+    assert await store.get("a") is None
+    await store.put(state("c", 1, clock()))
+    with pytest.raises(SessionCapacityExceeded):
+        await store.reserve("d")  # b was posted 2 s ago, c just now: both live
+    clock.advance(11)
+    assert await store.sweep() == 2
+    assert evicted == ["capacity", "ttl", "ttl"]
+    assert await store.count() == 0
+    assert await store.ping()
+
+
+@pytest.mark.anyio
+async def test_reserve_skips_locked_sessions() -> None:
+    clock = FakeClock()
+    store = MemoryStore(ttl_s=100, max_sessions=1, clock=clock)
+    await store.put(state("a", 1, clock()))
+    clock.advance(5)
+    async with store.lock("a"):
+        with pytest.raises(SessionCapacityExceeded):
+            await store.reserve("b")
+    await store.reserve("b")
+    assert await store.get("a") is None
+
+
+@pytest.mark.anyio
+async def test_lock_serialises_and_bounds_waiters() -> None:
+    store = MemoryStore(ttl_s=100, max_sessions=10, max_pending=1)
+    order: list[str] = []
+
+    async def hold(name: str, release: asyncio.Event) -> None:
+        async with store.lock("s"):
+            order.append(f"{name}+")
+            await release.wait()
+            order.append(f"{name}-")
+
+    first, second = asyncio.Event(), asyncio.Event()
+    t1 = asyncio.create_task(hold("1", first))
+    await asyncio.sleep(0)
+    t2 = asyncio.create_task(hold("2", second))
+    await asyncio.sleep(0)
+    with pytest.raises(SessionBusy):
+        async with store.lock("s"):
+            pass
+    async with store.lock("other"):  # other sessions are independent
+        pass
+    first.set()
+    second.set()
+    await asyncio.gather(t1, t2)
+    assert order == ["1+", "1-", "2+", "2-"]
+    assert store._locks == {}  # no entry left behind
