@@ -6,6 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from curve_core.metrics import graph_stats as core_graph_stats
 from service.schemas.common import (
     FrameGraph,
     GraphEdge,
@@ -39,21 +40,11 @@ def frame_graph(frame: FrameRecord) -> FrameGraph:
 
 
 def graph_stats(frames: Sequence[FrameRecord]) -> GraphStats:
-    """The paper's graph metrics over frames.
-
-    ``avg_edges`` is the mean number of kept (directed, typed) edges per frame, ``std_edges``
-    its population standard deviation, and ``avg_degree`` the mean over frames of
-    :math:`2E/N` -- each directed edge counted at both endpoints, :math:`N` the frame's nodes
-    (anchors included).
-    """
-    if not frames:
-        return GraphStats(avg_degree=0.0, avg_edges=0.0, std_edges=0.0)
+    """The paper's graph metrics over frames, as :func:`curve_core.metrics.graph_stats` defines
+    them (the model card's tables use the same function)."""
     edges = np.array([len(f.edges) for f in frames], dtype=np.float64)
     nodes = np.array([len(f.nodes) for f in frames], dtype=np.float64)
-    degree = np.divide(2.0 * edges, nodes, out=np.zeros_like(edges), where=nodes > 0)
-    return GraphStats(
-        avg_degree=float(degree.mean()), avg_edges=float(edges.mean()), std_edges=float(edges.std())
-    )
+    return GraphStats(**core_graph_stats(edges, nodes))
 
 
 def window_info(frames: int, capacity: int) -> WindowInfo:
