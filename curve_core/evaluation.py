@@ -16,6 +16,7 @@ from curve_core.drift import summarise
 from curve_core.features import frame_features
 from curve_core.metrics import risk_metrics
 from curve_core.model.curve import CurveModel
+from curve_core.sim import generate_sequences, get_preset
 from curve_core.train import TrainConfig, fit, predict
 
 log = logging.getLogger(__name__)
@@ -129,15 +130,16 @@ def dota_zero_shot(model: CurveModel, clips: Sequence) -> dict[str, object]:
 CI_CHECK_SET = {"preset": "source", "seed": 4242, "num_sequences": 48}
 
 
-def ci_check(model: CurveModel, config_tensors: Callable[[Sequence], SequenceTensors]) -> dict:
+def ci_check(model: CurveModel) -> dict:
     """Metrics on a small fixed generated set, recorded so CI can reproduce them exactly."""
-    from curve_core.sim import generate_sequences, get_preset
-
     spec = CI_CHECK_SET
     seqs = generate_sequences(
         get_preset(spec["preset"], seed=spec["seed"], num_sequences=spec["num_sequences"])
     )
-    out = predict(model, config_tensors(seqs))
+    data = SequenceTensors.from_frames(
+        [q.frames for q in seqs], [q.label for q in seqs], model.config.anchors, model.config.window
+    )
+    out = predict(model, data)
     return {
         **spec,
         **risk_metrics(out.probability, out.label),

@@ -112,7 +112,7 @@ def train_shipped(job: TrainJob) -> dict[str, Any]:
         ),
         "metrics": run_metrics(run),
         "reference": reference_distribution(run.model, bench.val, f"{job.protocol} validation"),
-        "ci_check": ci_check(run.model, lambda seqs: to_tensors(seqs, config)),
+        "ci_check": ci_check(run.model),
     }
     if job.dota and (figure := dota_figure(run)) is not None:
         meta["dota_zero_shot"] = figure

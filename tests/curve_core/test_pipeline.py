@@ -8,7 +8,7 @@ import pytest
 
 from curve_core.checkpoint import load_checkpoint
 from curve_core.evaluation import CI_CHECK_SET, ci_check
-from curve_core.experiments import ProtocolSizes, to_tensors
+from curve_core.experiments import ProtocolSizes
 from curve_core.pipeline import TrainJob, train_shipped
 from curve_core.train import TrainConfig
 
@@ -40,7 +40,7 @@ def test_shipped_checkpoint_reproduces_its_recorded_metric_exactly() -> None:
     checkpoint = load_checkpoint(SHIPPED)
     recorded = checkpoint.meta["ci_check"]
     assert {k: recorded[k] for k in CI_CHECK_SET} == CI_CHECK_SET
-    again = ci_check(checkpoint.model, lambda seqs: to_tensors(seqs, checkpoint.config))
+    again = ci_check(checkpoint.model)
     assert again["auc"] == recorded["auc"]
     assert again["acc"] == recorded["acc"]
     assert again["mean_probability"] == pytest.approx(recorded["mean_probability"], abs=1e-6)
