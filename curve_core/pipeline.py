@@ -75,12 +75,9 @@ def provenance(job_train: TrainConfig, bench: Benchmark, seconds: float, **extra
 
 
 def run_metrics(run: Run) -> dict[str, Any]:
-    return {
-        "test": run.test.metrics(),
-        "shifted": run.shifted.metrics(),
-        "val_auc": run.result.best_val_auc,
-        "separation": {"test": run.test.separation(), "shifted": run.shifted.separation()},
-    }
+    """The checkpoint's ``metrics`` block: the evaluation part of the run's record."""
+    record = run.summary()
+    return {k: record[k] for k in ("test", "shifted", "val_auc", "separation")}
 
 
 def dota_figure(run: Run) -> dict[str, Any] | None:

@@ -43,9 +43,6 @@ class FrameEncoding:
     pooled: Tensor
     node_mask: Tensor
 
-    def __len__(self) -> int:
-        return self.embedding.shape[0]
-
     def num_edges(self) -> Tensor:
         """Typed edges per frame, ``(F,)``."""
         return self.relations.sum(dim=(-3, -2, -1))
@@ -91,19 +88,6 @@ class FrameEncoding:
     def select(self, index: Tensor) -> FrameEncoding:
         """Frames at ``index`` (a permutation or subset), in that order."""
         return FrameEncoding(**{k: getattr(self, k)[index] for k in self.__dataclass_fields__})
-
-    def frame(self, frame: int) -> FrameEncoding:
-        """One frame as an ``F = 1`` encoding, trimmed to its real nodes (for caching)."""
-        n = int(self.node_mask[frame].sum())
-        return FrameEncoding(
-            embedding=self.embedding[frame : frame + 1],
-            relations=self.relations[frame : frame + 1, :n, :n],
-            weight=self.weight[frame : frame + 1, :n, :n],
-            score=self.score[frame : frame + 1, :n, :n],
-            sigma=self.sigma[frame : frame + 1, :n, :n],
-            pooled=self.pooled[frame : frame + 1, :n],
-            node_mask=self.node_mask[frame : frame + 1, :n],
-        )
 
 
 @dataclass
