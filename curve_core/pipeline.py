@@ -22,6 +22,7 @@ from curve_core.checkpoint import (
 )
 from curve_core.config import CurveConfig
 from curve_core.data.dota import load_clips
+from curve_core.dataset import SequenceTensors
 from curve_core.evaluation import (
     adaptation,
     ci_check,
@@ -47,6 +48,9 @@ from curve_core.sim.config import GENERATOR_VERSION
 from curve_core.train import TrainConfig, TrainResult, predict
 
 log = logging.getLogger(__name__)
+
+NOISE_METHODS = ("curve", "rs2g_0.25")  # the paper's noise table: CURVE vs RS2G
+ADAPTATION_METHODS = ("curve", "rs2g_0.25", "rule_based")
 
 
 @dataclass
@@ -158,11 +162,19 @@ def summarise_runs(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def finalise(results: dict[str, Any]) -> dict[str, Any]:
-    """Recompute the per-variant summary from the run records (also after merging files)."""
+    """Recompute the per-variant summaries from the run records (also after merging files)."""
     by_variant: dict[str, list[dict[str, Any]]] = {}
     for record in results["runs"]:
         by_variant.setdefault(record["variant"], []).append(record)
     results["summary"] = {name: summarise_runs(rs) for name, rs in by_variant.items()}
+    for key, column in (("noise", "sigma"), ("adaptation", "fraction")):
+        tables = {
+            name: _mean_rows([r[key] for r in rs if key in r], column)
+            for name, rs in by_variant.items()
+            if any(key in r for r in rs)
+        }
+        if tables:
+            results[key] = tables
     return results
 
 
@@ -189,6 +201,7 @@ def _write(out: Path, results: dict[str, Any]) -> None:
 
 
 def _mean_rows(per_seed: list[list[dict[str, float]]], key: str) -> list[dict[str, Any]]:
+    """Mean ± std over seeds of tables with one row per ``key`` value (sigma, fraction)."""
     rows = []
     for i, first in enumerate(per_seed[0]):
         rows.append(
@@ -201,7 +214,11 @@ def _mean_rows(per_seed: list[list[dict[str, float]]], key: str) -> list[dict[st
 
 
 def evaluate(job: EvaluateJob) -> dict[str, Any]:
-    """Train every variant for every seed on one protocol; write JSON and Markdown tables."""
+    """Train every variant for every seed on one protocol; write JSON and Markdown tables.
+
+    Noise robustness and adaptation are measured per run, right after its training, so the
+    models need not be kept and ``curve report`` can average them over separately run seeds.
+    """
     config = CurveConfig()
     bench = build_benchmark(job.protocol, config, job.sizes)
     results: dict[str, Any] = {
@@ -211,13 +228,26 @@ def evaluate(job: EvaluateJob) -> dict[str, Any]:
         "sizes": asdict(job.sizes),
         "runs": [],
     }
-    runs: dict[str, list[Run]] = {}
+    target = adaptation_target(job, config) if job.adaptation else None
 
     def record(run: Run) -> None:
-        runs.setdefault(run.variant, []).append(run)
         summary = run.summary()
         if (figure := dota_figure(run)) is not None:
             summary["dota_zero_shot"] = figure
+        if job.noise and run.variant in NOISE_METHODS:
+            summary["noise"] = noise_robustness(run.model, bench.test)
+        if target is not None and run.variant in ADAPTATION_METHODS:
+            summary["adaptation"] = adaptation(
+                run.model,
+                *target,
+                job.train,
+                fine_tune_epochs=job.fine_tune_epochs,
+                oracle_epochs=job.oracle_epochs,
+                seed=run.seed,
+                progress=lambda line: log.info(
+                    "[%s seed %d adaptation] %s", run.variant, run.seed, line
+                ),
+            )
         results["runs"].append(summary)
         _write(job.out, results)  # partial results survive an interrupted evaluation
 
@@ -226,16 +256,7 @@ def evaluate(job: EvaluateJob) -> dict[str, Any]:
     for variant in job.variants:
         for seed in job.seeds:
             record(train_run(variant, seed, bench, job.train, config))
-    finalise(results)
-    if job.noise:
-        results["noise"] = {
-            name: _mean_rows([noise_robustness(r.model, bench.test) for r in runs[name]], "sigma")
-            for name in ("curve", "rs2g_0.25")
-            if name in runs
-        }
-    if job.adaptation:
-        results["adaptation"] = adaptation_results(job, config, runs)
-    publish(results, job.out, job.checkpoint)
+    publish(finalise(results), job.out, job.checkpoint)
     return results
 
 
@@ -253,15 +274,17 @@ def merge_reports(inputs: list[Path], out: Path, checkpoint: Path | None) -> dic
     if len(protocols) != 1:
         raise ValueError("reports to merge must share protocol and benchmark")
     merged: dict[str, Any] = {k: v for k, v in parts[0].items() if k not in ("runs", "summary")}
+    merged = {k: v for k, v in merged.items() if k not in ("noise", "adaptation")}
     merged["runs"] = [r for p in parts for r in p["runs"]]
-    for key in ("noise", "adaptation"):
-        merged[key] = {k: v for p in parts for k, v in p.get(key, {}).items()}
     merged["merged_from"] = [str(p) for p in inputs]
     publish(finalise(merged), out, checkpoint)
     return merged
 
 
-def adaptation_results(job: EvaluateJob, config: CurveConfig, runs: dict[str, list[Run]]) -> dict:
+def adaptation_target(
+    job: EvaluateJob, config: CurveConfig
+) -> tuple[SequenceTensors, SequenceTensors, SequenceTensors]:
+    """Train/val/test (7/1/2) of the ``real_like`` target domain of the adaptation table."""
     target = generate_sequences(
         get_preset(
             "real_like", seed=job.sizes.data_seed + 2, num_sequences=job.adaptation_sequences
@@ -272,24 +295,7 @@ def adaptation_results(job: EvaluateJob, config: CurveConfig, runs: dict[str, li
     train, val, test = (
         to_tensors([target[i] for i in idx], config) for idx in (order[:a], order[a:b], order[b:])
     )
-    out = {}
-    for name in ("curve", "rs2g_0.25", "rule_based"):
-        if name in runs:
-            per_seed = [
-                adaptation(
-                    r.model,
-                    train,
-                    val,
-                    test,
-                    job.train,
-                    fine_tune_epochs=job.fine_tune_epochs,
-                    oracle_epochs=job.oracle_epochs,
-                    seed=r.seed,
-                )
-                for r in runs[name]
-            ]
-            out[name] = _mean_rows(per_seed, "fraction")
-    return out
+    return train, val, test
 
 
 def merge_into_checkpoint(path: Path, results: dict[str, Any]) -> None:

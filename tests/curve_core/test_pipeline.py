@@ -9,7 +9,7 @@ import pytest
 from curve_core.checkpoint import load_checkpoint
 from curve_core.evaluation import CI_CHECK_SET, ci_check
 from curve_core.experiments import ProtocolSizes
-from curve_core.pipeline import TrainJob, train_shipped
+from curve_core.pipeline import EvaluateJob, TrainJob, evaluate, merge_reports, train_shipped
 from curve_core.train import TrainConfig
 
 REPO = Path(__file__).resolve().parents[2]
@@ -56,3 +56,38 @@ def test_shipped_checkpoint_has_the_documented_keys() -> None:
         }  # fmt: skip
     prov = meta["provenance"]
     assert {"generator_version", "presets", "seed", "train_config"} <= set(prov)
+
+
+@pytest.mark.slow
+def test_evaluate_per_seed_parts_merge_into_mean_tables(tmp_path: Path) -> None:
+    def part(seed: int) -> Path:
+        job = EvaluateJob(
+            out=tmp_path / f"seed{seed}",
+            protocol="paper",
+            seeds=(seed,),
+            variants=("curve", "dense_gcn"),
+            sizes=ProtocolSizes(source=40, shifted=12),
+            train=TrainConfig(epochs=1, batch_size=16),
+            adaptation_sequences=30,
+            fine_tune_epochs=1,
+            oracle_epochs=1,
+        )
+        evaluate(job)
+        return job.out / "evaluation.json"
+
+    parts = [part(0), part(1)]
+    merged = merge_reports(parts, tmp_path / "merged", checkpoint=None)
+    runs = [r for r in merged["runs"] if r["variant"] == "curve"]
+    assert [r["seed"] for r in runs] == [0, 1]
+    # noise and adaptation are per run (curve only here) and averaged over the merged seeds
+    assert set(merged["noise"]) == {"curve"} and set(merged["adaptation"]) == {"curve"}
+    for key, column in (("noise", "sigma"), ("adaptation", "fraction")):
+        for i, row in enumerate(merged[key]["curve"]):
+            values = [r[key][i]["auc"] for r in runs]
+            assert row[column] == runs[0][key][i][column]
+            assert row["auc"]["mean"] == pytest.approx(sum(values) / 2)
+            assert row["auc"]["n"] == 2
+    auc = merged["summary"]["curve"]["test"]["auc"]
+    assert auc["mean"] == pytest.approx((runs[0]["test"]["auc"] + runs[1]["test"]["auc"]) / 2)
+    markdown = (tmp_path / "merged" / "evaluation.md").read_text()
+    assert "## Noise robustness" in markdown and "## Low-data adaptation" in markdown
