@@ -37,15 +37,24 @@ def graph_stats(num_edges: np.ndarray, num_nodes: np.ndarray) -> dict[str, float
     }
 
 
+def uncertainty_by_correctness(
+    probability: np.ndarray, uncertainty: np.ndarray, label: np.ndarray, threshold: float = 0.5
+) -> dict[str, np.ndarray]:
+    """The uncertainties of the correct and of the wrong predictions at ``threshold``."""
+    correct = (np.asarray(probability) >= threshold).astype(int) == np.asarray(label)
+    u = np.asarray(uncertainty, dtype=float)
+    return {"correct": u[correct], "wrong": u[~correct]}
+
+
 def uncertainty_separation(
     probability: np.ndarray, uncertainty: np.ndarray, label: np.ndarray, threshold: float = 0.5
 ) -> dict[str, float]:
     """Mean uncertainty of correct and of wrong predictions (mu_cor, mu_wro) and their counts."""
-    correct = (np.asarray(probability) >= threshold).astype(int) == np.asarray(label)
-    u = np.asarray(uncertainty, dtype=float)
+    groups = uncertainty_by_correctness(probability, uncertainty, label, threshold)
+    cor, wro = groups["correct"], groups["wrong"]
     return {
-        "mu_cor": float(u[correct].mean()) if correct.any() else float("nan"),
-        "mu_wro": float(u[~correct].mean()) if (~correct).any() else float("nan"),
-        "n_cor": int(correct.sum()),
-        "n_wro": int((~correct).sum()),
+        "mu_cor": float(cor.mean()) if cor.size else float("nan"),
+        "mu_wro": float(wro.mean()) if wro.size else float("nan"),
+        "n_cor": int(cor.size),
+        "n_wro": int(wro.size),
     }
