@@ -19,6 +19,13 @@ from curve_core.metrics import uncertainty_by_correctness
 from curve_core.model.curve import CurveModel
 from curve_core.train import predict
 
+# The report's per-method tables that get a plot: key, row column, metrics, x label, title.
+TABLE_PLOTS = (
+    ("noise", "sigma", ("acc", "auc"), "box noise sigma", "Noise robustness, source test"),
+    ("adaptation", "fraction", ("auc", "mcc"), "share of target labels",
+     "Low-data adaptation to real_like"),
+)  # fmt: skip
+
 
 def _pyplot() -> Any:
     try:
@@ -103,20 +110,11 @@ def plot_report(
     out.mkdir(parents=True, exist_ok=True)
     protocol = results["protocol"]
     written = []
-    if results.get("noise"):
-        written.append(
-            plot_table(
-                results["noise"], "sigma", ("acc", "auc"), "box noise sigma",
-                f"Noise robustness, source test ({protocol} protocol)", out / "noise.png",
-            )
-        )  # fmt: skip
-    if results.get("adaptation"):
-        written.append(
-            plot_table(
-                results["adaptation"], "fraction", ("auc", "mcc"), "share of target labels",
-                f"Low-data adaptation to real_like ({protocol} protocol)", out / "adaptation.png",
-            )
-        )  # fmt: skip
+    for key, column, metrics, xlabel, title in TABLE_PLOTS:
+        if results.get(key):
+            title = f"{title} ({protocol} protocol)"
+            path = out / f"{key}.png"
+            written.append(plot_table(results[key], column, metrics, xlabel, title, path))
     if uncertainty is not None:
         title = f"Uncertainty of correct vs wrong predictions: {model_name} ({protocol} protocol)"
         written.append(plot_uncertainty(uncertainty, title, out / "uncertainty.png"))
