@@ -273,8 +273,8 @@ def merge_reports(inputs: list[Path], out: Path, checkpoint: Path | None) -> dic
     protocols = {(p["protocol"], json.dumps(p["benchmark"], sort_keys=True)) for p in parts}
     if len(protocols) != 1:
         raise ValueError("reports to merge must share protocol and benchmark")
-    merged: dict[str, Any] = {k: v for k, v in parts[0].items() if k not in ("runs", "summary")}
-    merged = {k: v for k, v in merged.items() if k not in ("noise", "adaptation")}
+    derived = ("runs", "summary", "noise", "adaptation")  # rebuilt from the runs by finalise
+    merged: dict[str, Any] = {k: v for k, v in parts[0].items() if k not in derived}
     merged["runs"] = [r for p in parts for r in p["runs"]]
     merged["merged_from"] = [str(p) for p in inputs]
     publish(finalise(merged), out, checkpoint)
