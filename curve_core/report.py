@@ -55,15 +55,9 @@ def ablation_table(summary: dict[str, Any], variants: Sequence[str]) -> str:
         if name not in summary:
             continue
         test, shifted = summary[name]["test"], summary[name]["shifted"]
-        rows.append(
-            [
-                name,
-                f"{cell(test['acc'], 'acc')} / {cell(test['mcc'], 'mcc')}",
-                f"{cell(shifted['acc'], 'acc')} / {cell(shifted['mcc'], 'mcc')}",
-                cell(test["avg_degree"]),
-            ]
-        )
-    return table(["Variant", "ID Acc / MCC", "OOD Acc / MCC", "Avg Deg"], rows)
+        risk = [" / ".join(cell(split[k], k) for k in MAIN_COLUMNS) for split in (test, shifted)]
+        rows.append([name, *risk, cell(test["avg_degree"])])
+    return table(["Variant", "ID Acc / AUC / MCC", "OOD Acc / AUC / MCC", "Avg Deg"], rows)
 
 
 def separation_table(summary: dict[str, Any], variants: Sequence[str]) -> str:

@@ -61,3 +61,25 @@ def test_sequence_tensors_shapes_and_subset() -> None:
     batches = list(data.batches(4))
     assert [len(b) for b in batches] == [4, 2]
     assert torch.equal(SequenceTensors.concat(batches).label, data.label)
+
+
+def test_on_epoch_sees_every_epoch_and_an_eval_mode_read_leaves_training_unchanged(
+    make_config,
+) -> None:
+    data = toy_sequences(16, seed=2, window=3)
+    config = TrainConfig(batch_size=8, epochs=3, patience=3, seed=5)
+
+    def run(on_epoch=None) -> list[dict[str, float]]:
+        torch.manual_seed(0)
+        model = CurveModel(make_config(window=3))
+        return fit(model, data, data, config, progress=lambda _: None, on_epoch=on_epoch).history
+
+    seen: list[dict[str, float]] = []
+
+    def probe(model: CurveModel, row: dict[str, float]) -> None:
+        seen.append(row)
+        predict(model, data)  # what bench/training_probe does each epoch
+
+    history = run(probe)
+    assert [r["epoch"] for r in seen] == [1, 2, 3] and seen == history
+    assert run() == history

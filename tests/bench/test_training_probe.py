@@ -1,0 +1,55 @@
+"""The training probe's what-if models do what bench/training_probe.py says they do."""
+
+import pytest
+import torch
+
+from bench.training_probe import WHAT_IFS, build_model
+
+
+def frames(seed: int = 0, n: int = 7) -> tuple[torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    corners = torch.rand(3, n, 4, generator=g)
+    lo = torch.minimum(corners[..., :2], corners[..., 2:])
+    hi = torch.maximum(corners[..., :2], corners[..., 2:])
+    cats = torch.nn.functional.one_hot(torch.randint(1, 9, (3, n), generator=g), 9).float()
+    return torch.cat([lo, hi, hi - lo, cats], dim=-1), torch.ones(3, n, dtype=torch.bool)
+
+
+@pytest.mark.parametrize("what_if", WHAT_IFS)
+def test_every_what_if_trains_a_step(what_if: str) -> None:
+    torch.manual_seed(0)
+    model = build_model("curve", what_if).train()
+    x, mask = frames()
+    _, loss = model(x[None], mask[None], torch.ones(1, 3, dtype=torch.bool), torch.tensor([1]))
+    loss.total.backward()
+    assert torch.isfinite(loss.total)
+
+
+def test_one_type_keeps_the_edges_and_uses_type_zero() -> None:
+    torch.manual_seed(0)
+    base = build_model("curve", "none").eval()
+    one = build_model("curve", "one-type").eval()
+    one.load_state_dict(base.state_dict())
+    x, mask = frames()
+    a, b = base.encode_frames(x, mask), one.encode_frames(x, mask)
+    assert torch.equal(a.relations.any(-1), b.relations.any(-1))
+    assert not b.relations[..., 1:].any()
+
+
+def test_straight_through_forward_equals_argmax_typing_and_soft_type_spreads_messages() -> None:
+    torch.manual_seed(0)
+    base = build_model("curve", "none").eval()
+    x, mask = frames()
+    reference = base.encode_frames(x, mask)
+    for what_if in ("straight-through", "soft-type"):
+        model = build_model("curve", what_if).eval()
+        model.load_state_dict(base.state_dict())
+        enc = model.encode_frames(x, mask)
+        assert torch.equal(enc.relations, reference.relations)  # reported types: argmax
+        if what_if == "straight-through":
+            torch.testing.assert_close(enc.weight, reference.weight)
+            torch.testing.assert_close(enc.embedding, reference.embedding)
+        else:
+            kept = reference.relations.any(-1)
+            assert ((enc.weight > 0).sum(-1)[kept] > 1).all()
+            torch.testing.assert_close(enc.weight.sum(-1), reference.weight.sum(-1))
