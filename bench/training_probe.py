@@ -33,7 +33,7 @@ from torch import Tensor
 from curve_core.config import CurveConfig
 from curve_core.dataset import SequenceTensors
 from curve_core.experiments import VARIANTS, ProtocolSizes, build_benchmark, variant_config
-from curve_core.model.curve import CurveModel, _Graph
+from curve_core.model.curve import CurveModel
 from curve_core.train import TrainConfig, fit, predict
 
 WHAT_IFS = (
@@ -49,9 +49,11 @@ WHAT_IFS = (
 
 class OneType(CurveModel):
     def _typed(self, mu: Tensor, keep: Tensor, weight: Tensor, score: Tensor, sigma: Tensor):
-        channels = torch.arange(mu.shape[-1], device=mu.device)
-        relations = (channels == 0) & keep.unsqueeze(-1)
-        return _Graph(relations, weight.unsqueeze(-1) * relations, score, sigma)
+        graph = super()._typed(mu, keep, weight, score, sigma)
+        graph.relations = torch.zeros_like(graph.relations)
+        graph.relations[..., 0] = keep
+        graph.weight = weight.unsqueeze(-1) * graph.relations
+        return graph
 
 
 class SoftType(CurveModel):

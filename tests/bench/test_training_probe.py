@@ -3,16 +3,15 @@
 import pytest
 import torch
 
+from bench.model_latency import frame
 from bench.training_probe import WHAT_IFS, build_model
 
 
-def frames(seed: int = 0, n: int = 7) -> tuple[torch.Tensor, torch.Tensor]:
-    g = torch.Generator().manual_seed(seed)
-    corners = torch.rand(3, n, 4, generator=g)
-    lo = torch.minimum(corners[..., :2], corners[..., 2:])
-    hi = torch.maximum(corners[..., :2], corners[..., 2:])
-    cats = torch.nn.functional.one_hot(torch.randint(1, 9, (3, n), generator=g), 9).float()
-    return torch.cat([lo, hi, hi - lo, cats], dim=-1), torch.ones(3, n, dtype=torch.bool)
+def frames(n: int = 7) -> tuple[torch.Tensor, torch.Tensor]:
+    """Three frames of ``n`` random boxes: ``(3, n, 15)`` and their mask."""
+    torch.manual_seed(1)
+    x, mask = zip(*(frame(n, anchors=0) for _ in range(3)), strict=True)
+    return torch.cat(x), torch.cat(mask)
 
 
 @pytest.mark.parametrize("what_if", WHAT_IFS)
