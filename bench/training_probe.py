@@ -34,7 +34,7 @@ from curve_core.config import CurveConfig
 from curve_core.dataset import SequenceTensors
 from curve_core.experiments import VARIANTS, ProtocolSizes, build_benchmark, variant_config
 from curve_core.model.curve import CurveModel
-from curve_core.train import TrainConfig, fit, predict
+from curve_core.train import EvalOutputs, TrainConfig, fit
 
 WHAT_IFS = (
     "none",
@@ -135,8 +135,7 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|---|")
 
-    def row(m: CurveModel, r: dict[str, float]) -> None:
-        val = predict(m, bench.val)
+    def row(m: CurveModel, r: dict[str, float], val: EvalOutputs) -> None:
         metrics = val.metrics()
         share, sampled = (modal_type_share(m, bench.val, s) for s in (False, True))
         print(

@@ -129,12 +129,13 @@ def fit(
     val: SequenceTensors,
     config: TrainConfig,
     progress: Callable[[str], None] = log.info,
-    on_epoch: Callable[[CurveModel, dict[str, float]], None] | None = None,
+    on_epoch: Callable[[CurveModel, dict[str, float], EvalOutputs], None] | None = None,
 ) -> TrainResult:
     """Train with AdamW; keep the weights of the epoch with the best validation AUC.
 
-    ``on_epoch(model, row)`` runs after each epoch's validation, before model selection, with
-    that epoch's mean losses and ``val_auc`` (a hook for diagnostics, ``bench/training_probe``).
+    ``on_epoch(model, row, val_outputs)`` runs after each epoch's validation, before model
+    selection, with that epoch's mean losses and ``val_auc`` and the validation predictions
+    (a hook for diagnostics, ``bench/training_probe``).
 
     Ties in AUC (to 4 decimals) go to the higher validation MCC, so a model that ranks
     perfectly but sits on the wrong side of 0.5 is not preferred over one that does both.
@@ -163,12 +164,13 @@ def fit(
             for k, v in loss.as_floats().items():
                 sums[k] = sums.get(k, 0.0) + v
             batches += 1
-        val_metrics = predict(model, val).metrics()
+        val_outputs = predict(model, val)
+        val_metrics = val_outputs.metrics()
         val_auc = val_metrics["auc"] if not math.isnan(val_metrics["auc"]) else val_metrics["acc"]
         row = {"epoch": epoch, **{k: v / batches for k, v in sums.items()}, "val_auc": val_auc}
         history.append(row)
         if on_epoch is not None:
-            on_epoch(model, row)
+            on_epoch(model, row, val_outputs)
         key = (round(val_auc, 4), val_metrics["mcc"])
         if key > best_key:
             best_state, best_key, best_epoch = copy.deepcopy(model.state_dict()), key, epoch

@@ -7,7 +7,7 @@ import torch
 from curve_core.dataset import SequenceTensors
 from curve_core.features import Detection, Frame, default_anchors
 from curve_core.model.curve import CurveModel
-from curve_core.train import TrainConfig, fit, predict
+from curve_core.train import EvalOutputs, TrainConfig, fit, predict
 
 
 def toy_sequences(n: int, seed: int, window: int) -> SequenceTensors:
@@ -76,7 +76,7 @@ def test_on_epoch_sees_every_epoch_and_an_eval_mode_read_leaves_training_unchang
 
     seen: list[dict[str, float]] = []
 
-    def probe(model: CurveModel, row: dict[str, float]) -> None:
+    def probe(model: CurveModel, row: dict[str, float], _val: EvalOutputs) -> None:
         seen.append(row)
         predict(model, data)  # what bench/training_probe does each epoch
 
