@@ -24,7 +24,7 @@ test: lint
 	$(BIN)/python -m pytest
 
 bench-model: $(STAMP)
-	$(BIN)/python -m bench.model_latency
+	$(BIN)/python -m curve_core.lab.bench.model_latency
 
 # Serves CURVE_CHECKPOINT (default weights/curve-v1) on CURVE_HOST:CURVE_PORT
 # (default 127.0.0.1:8000) with the in-process session store; every CURVE_* variable applies.

@@ -42,8 +42,8 @@ def _add_sizes(sub: argparse.ArgumentParser, source: int, shifted: int) -> None:
 def _sizes_and_train(args: argparse.Namespace) -> tuple[object, object]:
     import torch
 
-    from curve_core.experiments import ProtocolSizes
-    from curve_core.train import TrainConfig
+    from curve_core.lab.experiments import ProtocolSizes
+    from curve_core.lab.train import TrainConfig
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -71,7 +71,7 @@ def _add_train(commands: argparse._SubParsersAction) -> None:
 def _train(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from curve_core.pipeline import TrainJob, train_shipped
+    from curve_core.lab.pipeline import TrainJob, train_shipped
 
     sizes, train = _sizes_and_train(args)
     job = TrainJob(Path(args.out), args.protocol, args.seed, sizes, train, not args.no_dota)
@@ -81,7 +81,7 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _add_evaluate(commands: argparse._SubParsersAction) -> None:
-    from curve_core.experiments import VARIANTS
+    from curve_core.lab.experiments import VARIANTS
 
     sub = add_command(commands, "evaluate", "train and evaluate every variant: the tables", _eval)
     sub.add_argument("--out", default="reports/paper", help="folder for evaluation.{json,md}")
@@ -104,7 +104,7 @@ def _add_evaluate(commands: argparse._SubParsersAction) -> None:
 def _eval(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from curve_core.pipeline import EvaluateJob, evaluate
+    from curve_core.lab.pipeline import EvaluateJob, evaluate
 
     sizes, train = _sizes_and_train(args)
     job = EvaluateJob(
@@ -158,7 +158,7 @@ def _add_report(commands: argparse._SubParsersAction) -> None:
 def _report(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from curve_core.pipeline import merge_reports
+    from curve_core.lab.pipeline import merge_reports
 
     checkpoint = Path(args.checkpoint) if args.checkpoint else None
     merge_reports([Path(p) for p in args.inputs], Path(args.out), checkpoint)
@@ -181,8 +181,8 @@ def _plot(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from curve_core.checkpoint import load_checkpoint
-    from curve_core.experiments import ProtocolSizes, build_benchmark
-    from curve_core.plots import plot_report, prediction_uncertainties
+    from curve_core.lab.experiments import ProtocolSizes, build_benchmark
+    from curve_core.lab.plots import plot_report, prediction_uncertainties
 
     results = json.loads(Path(args.report).read_text())
     uncertainty, name = None, ""

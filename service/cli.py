@@ -36,7 +36,7 @@ def _serve(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from service.replay import dota_frames, file_frames, latency_summary, replay, sim_frames
+    from curve_client.replay import dota_frames, file_frames, latency_summary, replay, sim_frames
 
     if args.frames is not None:
         frames, what = file_frames(args.frames)

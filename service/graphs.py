@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from curve_core.metrics import graph_stats as core_graph_stats
+from curve_core.graph_stats import graph_stats as core_graph_stats
 from service.schemas.common import (
     FrameGraph,
     GraphEdge,
@@ -40,7 +40,7 @@ def frame_graph(frame: FrameRecord) -> FrameGraph:
 
 
 def graph_stats(frames: Sequence[FrameRecord]) -> GraphStats:
-    """The paper's graph metrics over frames, as :func:`curve_core.metrics.graph_stats` defines
+    """The paper's graph metrics over frames, as :func:`curve_core.graph_stats.graph_stats` defines
     them (the model card's tables use the same function)."""
     edges = np.array([len(f.edges) for f in frames], dtype=np.float64)
     nodes = np.array([len(f.nodes) for f in frames], dtype=np.float64)

@@ -85,7 +85,7 @@ def test_total_loss_uses_the_papers_weights(make_config) -> None:
 
 
 def test_class_weights_weight_the_cross_entropy_per_class() -> None:
-    from curve_core.train import balanced_weights
+    from curve_core.lab.train import balanced_weights
 
     w = balanced_weights(torch.tensor([0, 0, 0, 1]))
     torch.testing.assert_close(w, torch.tensor([4 / 6, 4 / 2]))

@@ -7,10 +7,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from curve_client.replay import frame_to_json
 from curve_core.batching import sequences_to_tensors
 from curve_core.features import Detection, Frame, frame_features
 from curve_core.model.curve import CurveModel
-from service.replay import frame_to_json
 
 WINDOW = 4
 SMALL = dict(
@@ -50,7 +50,7 @@ def random_sequence(seed: int, length: int, **kwargs: Any) -> list[Frame]:
 
 def domain_windows(preset: str, seed: int, num_windows: int) -> list[list[Frame]]:
     """``num_windows`` windows of T frames from the generator's ``preset``."""
-    from curve_core.sim import generate_sequences, get_preset
+    from curve_core.lab.sim import generate_sequences, get_preset
 
     config = get_preset(preset, seed=seed, num_sequences=num_windows, window=WINDOW)
     return [list(seq.frames) for seq in generate_sequences(config)]

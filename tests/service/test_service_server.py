@@ -120,7 +120,7 @@ def test_a_bad_checkpoint_stops_the_server_at_startup(tmp_path: Path) -> None:
 
 
 def test_replay_a_dota_clip(server: str, capsys: pytest.CaptureFixture) -> None:
-    from curve_core.data.dota import default_directory, load_index
+    from curve_core.lab.dota import default_directory, load_index
 
     if not default_directory().is_dir():
         pytest.skip("the shared DoTA clips are not beside this checkout")

@@ -1,0 +1,364 @@
+"""``curve train`` and ``curve evaluate``: the shipped checkpoint and the paper's tables."""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import platform
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from curve_core.checkpoint import (
+    load_checkpoint,
+    read_checkpoint_json,
+    save_checkpoint,
+    update_checkpoint_meta,
+)
+from curve_core.config import CurveConfig
+from curve_core.lab.dataset import SequenceTensors
+from curve_core.lab.dota import load_clips
+from curve_core.lab.evaluation import (
+    adaptation,
+    ci_check,
+    dota_zero_shot,
+    noise_robustness,
+    reference_distribution,
+)
+from curve_core.lab.experiments import (
+    ABLATIONS,
+    BASELINES,
+    VARIANTS,
+    Benchmark,
+    ProtocolSizes,
+    Run,
+    build_benchmark,
+    mean_std,
+    to_tensors,
+    train_run,
+)
+from curve_core.lab.report import ablation_table, cell, curve_rows, main_table, separation_table
+from curve_core.lab.sim import generate_sequences, get_preset
+from curve_core.lab.sim.config import GENERATOR_VERSION
+from curve_core.lab.train import TrainConfig, TrainResult, predict
+
+log = logging.getLogger(__name__)
+
+NOISE_METHODS = ("curve", "rs2g_0.25")  # the paper's noise table: CURVE vs RS2G
+ADAPTATION_METHODS = ("curve", "rs2g_0.25", "rule_based")
+
+
+@dataclass
+class TrainJob:
+    """Everything ``curve train`` needs; CLI flags parse into it."""
+
+    out: Path = Path("weights/curve-v1")
+    protocol: str = "windows"
+    seed: int = 0
+    sizes: ProtocolSizes = field(default_factory=ProtocolSizes)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    dota: bool = True
+
+
+def provenance(job_train: TrainConfig, bench: Benchmark, seconds: float, **extra: Any) -> dict:
+    return {
+        "generator_version": GENERATOR_VERSION,
+        "presets": {"train": "source", "zero_shot": "shifted"},
+        "benchmark": bench.describe(),
+        "train_config": job_train.to_dict(),
+        "training_wall_seconds": round(seconds, 1),
+        "machine": f"{platform.machine()}, {torch.get_num_threads()} torch threads",
+        "torch": torch.__version__,
+        **extra,
+    }
+
+
+def run_metrics(run: Run) -> dict[str, Any]:
+    """The checkpoint's ``metrics`` block: the evaluation part of the run's record."""
+    record = run.summary()
+    return {k: record[k] for k in ("test", "shifted", "val_auc", "separation")}
+
+
+def dota_figure(run: Run) -> dict[str, Any] | None:
+    try:
+        clips = load_clips()
+    except FileNotFoundError as exc:
+        log.warning("DoTA clips not found (%s): no real-world figure", exc)
+        return None
+    return dota_zero_shot(run.model, clips)
+
+
+def train_shipped(job: TrainJob) -> dict[str, Any]:
+    """Train CURVE on the service's windows, pick tau on validation, write the checkpoint."""
+    start = time.monotonic()
+    config = CurveConfig()
+    bench = build_benchmark(job.protocol, config, job.sizes)
+    log.info("benchmark: %s", json.dumps(bench.describe()))
+    run = train_run("curve", job.seed, bench, job.train, config)
+    seconds = time.monotonic() - start
+    meta: dict[str, Any] = {
+        "provenance": provenance(
+            job.train,
+            bench,
+            run.result.seconds,
+            seed=job.seed,
+            best_epoch=run.result.best_epoch,
+            epochs_run=run.result.epochs_run,
+            total_wall_seconds=round(seconds, 1),
+        ),
+        "metrics": run_metrics(run),
+        "reference": reference_distribution(run.model, bench.val, f"{job.protocol} validation"),
+        "ci_check": ci_check(run.model),
+    }
+    if job.dota and (figure := dota_figure(run)) is not None:
+        meta["dota_zero_shot"] = figure
+    save_checkpoint(run.model, job.out, name="curve", version="1.0.0", meta=meta)
+    return meta
+
+
+@dataclass
+class EvaluateJob:
+    out: Path = Path("reports")
+    protocol: str = "paper"
+    seeds: tuple[int, ...] = (0, 1, 2)
+    variants: tuple[str, ...] = tuple(VARIANTS)
+    sizes: ProtocolSizes = field(default_factory=ProtocolSizes)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    noise: bool = True
+    adaptation: bool = True
+    adaptation_sequences: int = 1000
+    fine_tune_epochs: int = 50  # paper: 50
+    oracle_epochs: int = 200  # paper: 200
+    # Evaluate this checkpoint as the `curve` run (unless curve is retrained) and merge the
+    # baselines/ablations into its JSON.
+    checkpoint: Path | None = None
+
+
+def summarise_runs(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Mean ± std over the seeds of one variant, from the run records of ``Run.summary``."""
+
+    def over(split: str) -> dict[str, dict[str, float]]:
+        return {k: mean_std([r[split][k] for r in runs]) for k in runs[0][split]}
+
+    seps = [r["separation"] for r in runs]
+    dota = [r["dota_zero_shot"]["auc_peak_probability"] for r in runs if "dota_zero_shot" in r]
+    return {
+        "seeds": [r["seed"] for r in runs],
+        "test": over("test"),
+        "shifted": over("shifted"),
+        "separation": {
+            split: {k: mean_std([s[split][k] for s in seps]) for k in ("mu_cor", "mu_wro")}
+            for split in ("test", "shifted")
+        },
+        "dota_auc": mean_std(dota),
+        "tau": [r["tau"] for r in runs],
+        "train_seconds": [r["train_seconds"] for r in runs],
+    }
+
+
+def finalise(results: dict[str, Any]) -> dict[str, Any]:
+    """Recompute the per-variant summaries from the run records (also after merging files)."""
+    by_variant: dict[str, list[dict[str, Any]]] = {}
+    for record in results["runs"]:
+        by_variant.setdefault(record["variant"], []).append(record)
+    results["summary"] = {name: summarise_runs(rs) for name, rs in by_variant.items()}
+    for key, column in (("noise", "sigma"), ("adaptation", "fraction")):
+        tables = {
+            name: _mean_rows([r[key] for r in rs if key in r], column)
+            for name, rs in by_variant.items()
+            if any(key in r for r in rs)
+        }
+        if tables:
+            results[key] = tables
+    return results
+
+
+def checkpoint_run(path: Path, bench: Benchmark) -> Run:
+    """The shipped checkpoint as the ``curve`` run of an evaluation on the same benchmark."""
+    checkpoint = load_checkpoint(path)
+    prov = checkpoint.meta.get("provenance", {})
+    result = TrainResult(
+        best_epoch=prov.get("best_epoch", 0),
+        best_val_auc=checkpoint.meta.get("metrics", {}).get("val_auc", float("nan")),
+        epochs_run=prov.get("epochs_run", 0),
+        seconds=prov.get("training_wall_seconds", 0.0),
+    )
+    model = checkpoint.model
+    return Run(
+        "curve", prov.get("seed", 0), model, result, checkpoint.config.tau,
+        predict(model, bench.test), predict(model, bench.shifted),
+    )  # fmt: skip
+
+
+def _write(out: Path, results: dict[str, Any]) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "evaluation.json").write_text(json.dumps(results, indent=2, default=float) + "\n")
+
+
+def _mean_rows(per_seed: list[list[dict[str, float]]], key: str) -> list[dict[str, Any]]:
+    """Mean ± std over seeds of tables with one row per ``key`` value (sigma, fraction)."""
+    rows = []
+    for i, first in enumerate(per_seed[0]):
+        rows.append(
+            {
+                key: first[key],
+                **{m: mean_std([rows_[i][m] for rows_ in per_seed]) for m in ("acc", "auc", "mcc")},
+            }
+        )
+    return rows
+
+
+def evaluate(job: EvaluateJob) -> dict[str, Any]:
+    """Train every variant for every seed on one protocol; write JSON and Markdown tables.
+
+    Noise robustness and adaptation are measured per run, right after its training, so the
+    models need not be kept and ``curve report`` can average them over separately run seeds.
+    """
+    config = CurveConfig()
+    bench = build_benchmark(job.protocol, config, job.sizes)
+    results: dict[str, Any] = {
+        "protocol": job.protocol,
+        "benchmark": bench.describe(),
+        "train_config": job.train.to_dict(),
+        "sizes": asdict(job.sizes),
+        "runs": [],
+    }
+    target = adaptation_target(job, config) if job.adaptation else None
+
+    def record(run: Run) -> None:
+        summary = run.summary()
+        if (figure := dota_figure(run)) is not None:
+            summary["dota_zero_shot"] = figure
+        if job.noise and run.variant in NOISE_METHODS:
+            summary["noise"] = noise_robustness(run.model, bench.test)
+        if target is not None and run.variant in ADAPTATION_METHODS:
+            summary["adaptation"] = adaptation(
+                run.model,
+                *target,
+                job.train,
+                fine_tune_epochs=job.fine_tune_epochs,
+                oracle_epochs=job.oracle_epochs,
+                seed=run.seed,
+                progress=lambda line: log.info(
+                    "[%s seed %d adaptation] %s", run.variant, run.seed, line
+                ),
+            )
+        results["runs"].append(summary)
+        _write(job.out, results)  # partial results survive an interrupted evaluation
+
+    if job.checkpoint is not None and "curve" not in job.variants:
+        record(checkpoint_run(job.checkpoint, bench))
+    for variant in job.variants:
+        for seed in job.seeds:
+            record(train_run(variant, seed, bench, job.train, config))
+    publish(finalise(results), job.out, job.checkpoint)
+    return results
+
+
+def publish(results: dict[str, Any], out: Path, checkpoint: Path | None) -> None:
+    _write(out, results)
+    (out / "evaluation.md").write_text(markdown(results))
+    if checkpoint is not None:
+        merge_into_checkpoint(checkpoint, results)
+
+
+def merge_reports(inputs: list[Path], out: Path, checkpoint: Path | None) -> dict[str, Any]:
+    """One report from several ``evaluation.json`` of the same protocol and benchmark."""
+    parts = [json.loads(p.read_text()) for p in inputs]
+    protocols = {(p["protocol"], json.dumps(p["benchmark"], sort_keys=True)) for p in parts}
+    if len(protocols) != 1:
+        raise ValueError("reports to merge must share protocol and benchmark")
+    derived = ("runs", "summary", "noise", "adaptation")  # rebuilt from the runs by finalise
+    merged: dict[str, Any] = {k: v for k, v in parts[0].items() if k not in derived}
+    merged["runs"] = [r for p in parts for r in p["runs"]]
+    merged["merged_from"] = [str(p) for p in inputs]
+    publish(finalise(merged), out, checkpoint)
+    return merged
+
+
+def adaptation_target(
+    job: EvaluateJob, config: CurveConfig
+) -> tuple[SequenceTensors, SequenceTensors, SequenceTensors]:
+    """Train/val/test (7/1/2) of the ``real_like`` target domain of the adaptation table."""
+    target = generate_sequences(
+        get_preset(
+            "real_like", seed=job.sizes.data_seed + 2, num_sequences=job.adaptation_sequences
+        )
+    )
+    order = np.random.default_rng(job.sizes.data_seed).permutation(len(target)).tolist()
+    a, b = round(0.7 * len(order)), round(0.8 * len(order))
+    train, val, test = (
+        to_tensors([target[i] for i in idx], config) for idx in (order[:a], order[a:b], order[b:])
+    )
+    return train, val, test
+
+
+def merge_into_checkpoint(path: Path, results: dict[str, Any]) -> None:
+    """Write the baselines' and ablations' test/shifted means into the checkpoint's JSON.
+
+    Entries already there for other variants are kept, so several evaluations can be merged.
+    """
+    summary = results["summary"]
+
+    def block(name: str) -> dict[str, Any]:
+        return {
+            split: {k: v["mean"] for k, v in summary[name][split].items()}
+            | {"std": {k: v["std"] for k, v in summary[name][split].items()}}
+            for split in ("test", "shifted")
+        } | {"seeds": summary[name]["seeds"], "protocol": results["protocol"]}
+
+    current = read_checkpoint_json(path)
+    merged = {
+        key: {**current.get(key, {}), **{n: block(n) for n in names if n in summary}}
+        for key, names in (
+            ("baselines", BASELINES),
+            ("ablations", ABLATIONS),
+            ("same_protocol", ("curve",)),
+        )
+    }
+    update_checkpoint_meta(path, **merged)
+
+
+def markdown(results: dict[str, Any]) -> str:
+    summary = results["summary"]
+    names = [n for n in VARIANTS if n in summary]
+    parts = [
+        f"# Evaluation ({results['protocol']} protocol)",
+        "",
+        "Mean ± std over seeds "
+        + str(sorted({s for v in summary.values() for s in v["seeds"]}))
+        + " (a single seed shows its value); Acc/AUC/MCC in percent. Generated by "
+        "`curve evaluate`; numbers are measured, see `evaluation.json` for every run.",
+        "",
+        "## Main table (ID = source test, OOD = zero-shot shifted)",
+        main_table(summary, [n for n in names if n not in ABLATIONS]),
+        "",
+        "## Ablations",
+        ablation_table(summary, [n for n in ("curve", *ABLATIONS) if n in summary]),
+        "",
+        "## Uncertainty of correct vs wrong predictions",
+        separation_table(summary, names),
+        "",
+        "## DoTA zero-shot (AUC of the peak collision probability, ego-involved vs other clips)",
+        "| Method | AUC |",
+        "|---|---|",
+        *(
+            f"| {n} | {cell(summary[n]['dota_auc'], 'auc')} |"
+            for n in names
+            if not math.isnan(summary[n]["dota_auc"]["mean"])
+        ),
+    ]
+    if results.get("noise"):
+        parts += ["", "## Noise robustness (source test)", curve_rows(results["noise"], "sigma")]
+    if results.get("adaptation"):
+        parts += [
+            "",
+            "## Low-data adaptation to real_like",
+            curve_rows(results["adaptation"], "fraction"),
+        ]
+    return "\n".join(parts) + "\n"
