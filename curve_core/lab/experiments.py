@@ -23,7 +23,7 @@ from curve_core.config import CurveConfig
 from curve_core.lab.dataset import SequenceTensors
 from curve_core.lab.sim import LabelledSequence, generate_episodes, generate_sequences, get_preset
 from curve_core.lab.sim import sample_windows as sim_sample_windows
-from curve_core.lab.train import EvalOutputs, TrainConfig, TrainResult, fit, predict
+from curve_core.lab.train import EpochHook, EvalOutputs, TrainConfig, TrainResult, fit, predict
 from curve_core.model.curve import CurveModel
 
 log = logging.getLogger(__name__)
@@ -180,8 +180,12 @@ def train_run(
     train_config: TrainConfig,
     base: CurveConfig | None = None,
     progress: Callable[[str], None] = log.info,
+    on_epoch: EpochHook | None = None,
 ) -> Run:
-    """Train one variant with one seed, choose tau on validation, evaluate test and shifted."""
+    """Train one variant with one seed, choose tau on validation, evaluate test and shifted.
+
+    ``on_epoch`` is handed to :func:`fit` (progress bars, diagnostics).
+    """
     config = variant_config(variant, base)
     torch.manual_seed(seed)
     model = CurveModel(config)
@@ -191,6 +195,7 @@ def train_run(
         bench.val,
         replace(train_config, seed=seed),
         progress=lambda line: progress(f"[{variant} seed {seed}] {line}"),
+        on_epoch=on_epoch,
     )
     tau = choose_tau(model, bench.val)
     return Run(

@@ -78,6 +78,10 @@ class TrainResult:
     history: list[dict[str, float]] = field(default_factory=list)
 
 
+EpochHook = Callable[[CurveModel, dict[str, float], EvalOutputs], None]
+"""``on_epoch(model, row, val_outputs)``: called by :func:`fit` after each epoch's validation."""
+
+
 @torch.inference_mode()
 def predict(
     model: CurveModel,
@@ -130,7 +134,7 @@ def fit(
     val: SequenceTensors,
     config: TrainConfig,
     progress: Callable[[str], None] = log.info,
-    on_epoch: Callable[[CurveModel, dict[str, float], EvalOutputs], None] | None = None,
+    on_epoch: EpochHook | None = None,
 ) -> TrainResult:
     """Train with AdamW; keep the weights of the epoch with the best validation AUC.
 
