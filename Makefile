@@ -1,39 +1,68 @@
 # Two commands matter on a fresh clone: `make serve` and `make test`.
-# Both create the virtualenv if it is missing.
+# Both create the virtualenv if it is missing and install from the lock files in requirements/.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed
+# The supported Python (the lock files are resolved for it; `make test` checks it).
+SUPPORTED_PYTHON := 3.11
+# torch is locked to its CPU build (torch==2.13.0+cpu). pip's configured sources have it here;
+# elsewhere point this at PyTorch's CPU wheel index, e.g.
+#   make serve TORCH_INDEX=https://download.pytorch.org/whl/cpu
+TORCH_INDEX ?=
+PIP := $(BIN)/python -m pip install --quiet $(if $(TORCH_INDEX),--extra-index-url $(TORCH_INDEX))
 
-.PHONY: install test lint bench-model clean serve openapi
+.PHONY: serve test lint check-python install install-serve bench-model openapi docs lock clean
 
-$(STAMP): pyproject.toml constraints.txt
-	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	# The local CPU wheel first, so nothing later can pull a CUDA build of torch.
-	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev,plot]'
-	touch $(STAMP)
+$(BIN)/python:
+	@$(PYTHON) -c 'import sys; v = "%d.%d" % sys.version_info[:2]; sys.exit(None if v == "$(SUPPORTED_PYTHON)" else "Python $(SUPPORTED_PYTHON) is required; $(PYTHON) is " + v)'
+	$(PYTHON) -m venv $(VENV)
 
-install: $(STAMP)
+# Serving: the core and the serve extra only.
+$(VENV)/.serve: requirements/serve.lock pyproject.toml | $(BIN)/python
+	$(PIP) -r requirements/serve.lock
+	$(PIP) --no-deps -e .
+	touch $@
 
-lint: $(STAMP)
-	$(BIN)/ruff check .
-	$(BIN)/ruff format --check .
+# Everything: every extra plus the dev tools (a superset of the serve install).
+$(VENV)/.dev: requirements/dev.lock pyproject.toml | $(BIN)/python
+	$(PIP) -r requirements/dev.lock
+	$(PIP) --no-deps -e .
+	touch $@ $(VENV)/.serve
 
-test: lint
-	$(BIN)/python -m pytest
-
-bench-model: $(STAMP)
-	$(BIN)/python -m curve_core.lab.bench.model_latency
+install-serve: $(VENV)/.serve
+install: $(VENV)/.dev
 
 # Serves CURVE_CHECKPOINT (default weights/curve-v1) on CURVE_HOST:CURVE_PORT
 # (default 127.0.0.1:8000) with the in-process session store; every CURVE_* variable applies.
-serve: $(STAMP)
+serve: $(VENV)/.serve
 	$(BIN)/curve serve
 
+check-python: $(VENV)/.dev
+	@$(BIN)/python -c 'import sys; v = "%d.%d" % sys.version_info[:2]; sys.exit(None if v == "$(SUPPORTED_PYTHON)" else "the virtualenv runs Python " + v + ", not $(SUPPORTED_PYTHON): make clean")'
+
+lint: $(VENV)/.dev
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/lint-imports
+
+# pytest exits 5 when it collects no test, which fails this target like any other failure.
+test: check-python lint
+	$(BIN)/python -m pytest
+
+bench-model: $(VENV)/.dev
+	$(BIN)/curve bench model-latency
+
 # Regenerates openapi.yaml from the app (a test checks that it matches what the app serves).
-openapi: $(STAMP)
-	$(BIN)/python -m service.openapi openapi.yaml
+openapi: $(VENV)/.dev
+	$(BIN)/curve openapi openapi.yaml
+
+# Regenerates the README's settings table from service.settings.Settings (a test checks it).
+docs: $(VENV)/.dev
+	$(BIN)/python -m service.settings_doc README.md
+
+# Re-resolves requirements/*.lock in fresh virtualenvs (needs the package registries).
+lock:
+	PYTHON=$(PYTHON) TORCH_INDEX=$(TORCH_INDEX) sh requirements/lock.sh
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache
+	rm -rf $(VENV) .pytest_cache .ruff_cache .import_linter_cache

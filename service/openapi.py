@@ -1,8 +1,7 @@
-"""Write the app's OpenAPI document as YAML (``make openapi`` -> ``openapi.yaml``)."""
+"""The app's OpenAPI document as YAML (``curve openapi`` / ``make openapi`` -> ``openapi.yaml``)."""
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -33,12 +32,5 @@ def to_yaml(document: dict[str, Any]) -> str:
     return yaml.dump(document, Dumper=_Dumper, sort_keys=False, allow_unicode=True, width=100)
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = sys.argv[1:] if argv is None else argv
-    target = Path(args[0]) if args else Path("openapi.yaml")
+def write_openapi(target: Path) -> None:
     target.write_text(to_yaml(openapi_document()))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -19,44 +19,81 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="CURVE_", extra="ignore", frozen=True)
 
     # --- network and model -------------------------------------------------------------------
-    host: str = "127.0.0.1"
-    port: int = Field(8000, ge=0, le=65535)
-    checkpoint: Path = DEFAULT_CHECKPOINT  # ``weights/curve-v1`` (or its .json)
-    # "memory" (in-process) or a redis://host:port/db URL (several replicas; a later issue).
-    session_store: str = "memory"
-    # Comma-separated keys; unset or empty = no authentication.
-    api_keys: Annotated[tuple[str, ...], NoDecode] = ()
+    host: str = Field("127.0.0.1", description="bind address")
+    port: int = Field(8000, ge=0, le=65535, description="bind port")
+    checkpoint: Path = Field(
+        DEFAULT_CHECKPOINT,
+        description="checkpoint stem (or its `.json`); the default is the shipped one",
+    )
+    session_store: str = Field(
+        "memory",
+        description="`memory` (in-process); a `redis://host:port/db` URL is accepted by the "
+        "settings but refused at startup in this version",
+    )
+    api_keys: Annotated[tuple[str, ...], NoDecode] = Field(
+        (),
+        description="comma-separated keys; when set, `/v1/*` needs `X-API-Key: <key>` or "
+        "`Authorization: Bearer <key>` (401 without, 403 wrong); unset: no authentication",
+    )
 
     # --- sessions ----------------------------------------------------------------------------
-    session_ttl_s: float = Field(300.0, gt=0)  # idle time after which a session is dropped
-    max_sessions: int = Field(10_000, ge=1)
-    # A session posted to more recently than this is never evicted for capacity; a new
-    # session then gets 503 instead of pushing out a live stream.
-    session_min_idle_s: float = Field(5.0, ge=0)
-    # Requests waiting for one session's lock beyond this get 429.
-    session_max_pending: int = Field(8, ge=1)
+    session_ttl_s: float = Field(
+        300.0, gt=0, description="idle time (no frame posted) after which a session is evicted"
+    )
+    max_sessions: int = Field(
+        10_000, ge=1, description="capacity; a new session evicts the least recently used one"
+    )
+    session_min_idle_s: float = Field(
+        5.0,
+        ge=0,
+        description="a session posted to more recently is never evicted for capacity; "
+        "a new session then gets 503",
+    )
+    session_max_pending: int = Field(
+        8, ge=1, description="requests that may wait for one session; beyond: 429"
+    )
 
     # --- input limits ------------------------------------------------------------------------
-    max_detections: int = Field(128, ge=0)  # per frame, anchors not counted
-    max_body_bytes: int = Field(1_048_576, ge=1024)
-    # A box may stick out of its image by this fraction of the image size (then it is clipped).
-    bbox_tolerance: float = Field(0.02, ge=0, le=1)
+    max_detections: int = Field(128, ge=0, description="detections per frame (anchors not counted)")
+    max_body_bytes: int = Field(1_048_576, ge=1024, description="request body limit (413)")
+    bbox_tolerance: float = Field(
+        0.02,
+        ge=0,
+        le=1,
+        description="how far (fraction of the image) a box may stick out; it is then clipped",
+    )
 
     # --- inference worker --------------------------------------------------------------------
-    torch_threads: int = Field(1, ge=1)
-    queue_max_size: int = Field(64, ge=1)  # jobs waiting for the worker; beyond: 503
-    inference_timeout_s: float = Field(10.0, gt=0)  # queue + compute; beyond: 503
-    batch_max_size: int = Field(1, ge=1)  # 1 = no cross-session batching
-    batch_max_wait_ms: float = Field(0.0, ge=0)  # how long the worker waits to fill a batch
-    retry_after_s: int = Field(1, ge=1)  # Retry-After on 429/503
+    torch_threads: int = Field(
+        1, ge=1, description="torch intra-op threads of the one inference thread"
+    )
+    queue_max_size: int = Field(64, ge=1, description="inference jobs that may wait; beyond: 503")
+    inference_timeout_s: float = Field(10.0, gt=0, description="queue + compute limit; beyond: 503")
+    batch_max_size: int = Field(
+        1, ge=1, description="cross-session batching: jobs per model call (1: none)"
+    )
+    batch_max_wait_ms: float = Field(
+        0.0, ge=0, description="how long the worker waits to fill a batch"
+    )
+    retry_after_s: int = Field(1, ge=1, description="`Retry-After` of 429/503 answers")
 
     # --- uncertainty drift -------------------------------------------------------------------
-    drift_window: int = Field(500, ge=10)  # recent uncertainties compared with the reference
-    drift_min_samples: int = Field(100, ge=1)  # below this, drift is not evaluated
-    drift_psi_threshold: float = Field(0.25, gt=0)  # PSI > 0.25: a large shift (common reading)
-    drift_ks_threshold: float = Field(0.2, gt=0)
+    drift_window: int = Field(
+        500, ge=10, description="recent uncertainties compared with the checkpoint's reference"
+    )
+    drift_min_samples: int = Field(
+        100, ge=1, description="predictions needed before drift is evaluated"
+    )
+    drift_psi_threshold: float = Field(
+        0.25,
+        gt=0,
+        description="`curve_uncertainty_drift_detected` is 1 above this PSI (0.25: a large shift)",
+    )
+    drift_ks_threshold: float = Field(
+        0.2, gt=0, description="... or above this Kolmogorov-Smirnov distance"
+    )
 
-    log_level: str = "info"
+    log_level: str = Field("info", description="uvicorn and service log level")
 
     @field_validator("api_keys", mode="before")
     @classmethod

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import math
@@ -42,6 +43,7 @@ from curve_core.lab.experiments import (
     to_tensors,
     train_run,
 )
+from curve_core.lab.progress import epoch_bar, runs_bar
 from curve_core.lab.report import ablation_table, cell, curve_rows, main_table, separation_table
 from curve_core.lab.sim import generate_sequences, get_preset
 from curve_core.lab.sim.config import GENERATOR_VERSION
@@ -99,7 +101,8 @@ def train_shipped(job: TrainJob) -> dict[str, Any]:
     config = CurveConfig()
     bench = build_benchmark(job.protocol, config, job.sizes)
     log.info("benchmark: %s", json.dumps(bench.describe()))
-    run = train_run("curve", job.seed, bench, job.train, config)
+    with epoch_bar(f"curve seed {job.seed}", job.train.epochs) as on_epoch:
+        run = train_run("curve", job.seed, bench, job.train, config, on_epoch=on_epoch)
     seconds = time.monotonic() - start
     meta: dict[str, Any] = {
         "provenance": provenance(
@@ -253,9 +256,13 @@ def evaluate(job: EvaluateJob) -> dict[str, Any]:
 
     if job.checkpoint is not None and "curve" not in job.variants:
         record(checkpoint_run(job.checkpoint, bench))
-    for variant in job.variants:
-        for seed in job.seeds:
-            record(train_run(variant, seed, bench, job.train, config))
+    total = len(job.variants) * len(job.seeds)
+    with runs_bar(total) as bar:
+        for k, (variant, seed) in enumerate(itertools.product(job.variants, job.seeds), 1):
+            log.info("run %d of %d: %s seed %d", k, total, variant, seed)
+            with epoch_bar(f"{variant} seed {seed}", job.train.epochs) as on_epoch:
+                record(train_run(variant, seed, bench, job.train, config, on_epoch=on_epoch))
+            bar.update()
     publish(finalise(results), job.out, job.checkpoint)
     return results
 

@@ -7,9 +7,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from curve_client.replay import frame_to_json
 from curve_core.batching import sequences_to_tensors
 from curve_core.features import Detection, Frame, frame_features
+from curve_core.frame_json import frame_to_json
 from curve_core.model.curve import CurveModel
 
 WINDOW = 4

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import subprocess
 from pathlib import Path
 
+import pytest
 import yaml
 from fastapi.testclient import TestClient
 
 from service.errors import KINDS
 from service.openapi import openapi_document, to_yaml
 from service.settings import Settings
+from service.settings_doc import env_name, settings_table, with_table
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -57,19 +60,40 @@ def test_problem_types_are_distinct() -> None:
     assert all(k.type.startswith("urn:curve:problem:") for k in KINDS)
 
 
-def test_docker_compose_is_valid_and_uses_known_settings() -> None:
+def test_docker_compose_is_valid_and_sets_only_non_defaults() -> None:
     compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
     service = compose["services"]["curve"]
-    known = {f"CURVE_{name.upper()}" for name in Settings.model_fields}
-    env = service["environment"]
-    assert set(env) <= known, set(env) - known
-    Settings(**{k.removeprefix("CURVE_").lower(): v for k, v in env.items()})  # values parse
+    env = {k.removeprefix("CURVE_").lower(): v for k, v in service["environment"].items()}
+    assert set(env) <= set(Settings.model_fields), set(env) - set(Settings.model_fields)
+    parsed = Settings(**env)  # values parse
+    defaults = Settings()
+    # A value equal to its default would be a second copy of it, free to drift.
+    assert all(getattr(parsed, k) != getattr(defaults, k) for k in env), env
     assert "curve serve" in " ".join(service["command"])
+    assert "requirements/serve.lock" in " ".join(service["command"])
     assert any("8000" in str(p) for p in service["ports"])
     assert "/health/ready" in " ".join(service["healthcheck"]["test"])
 
 
-def test_makefile_has_serve_and_openapi_targets() -> None:
-    makefile = (ROOT / "Makefile").read_text()
-    assert "\nserve: $(STAMP)\n\t$(BIN)/curve serve\n" in makefile
-    assert "\nopenapi: $(STAMP)\n" in makefile
+def test_readme_settings_table_is_generated_from_the_settings_model() -> None:
+    readme = (ROOT / "README.md").read_text()
+    assert with_table(readme) == readme, "README settings table is stale: run `make docs`"
+    for name in Settings.model_fields:
+        assert f"`{env_name(name)}`" in settings_table()
+
+
+def test_settings_table_follows_a_changed_default(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(Settings.model_fields["max_detections"], "default", 64)
+    assert "| `CURVE_MAX_DETECTIONS` | `64` |" in settings_table()
+
+
+@pytest.mark.parametrize(
+    ("target", "runs"),
+    [("serve", "curve serve"), ("openapi", "curve openapi"), ("test", "pytest")],
+)
+def test_make_targets_run_the_documented_commands(target: str, runs: str) -> None:
+    dry = subprocess.run(
+        ["make", "-n", "-W", ".venv/.dev", "-W", ".venv/.serve", target],
+        cwd=ROOT, capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    assert runs in dry.stdout

@@ -16,7 +16,7 @@ import httpx
 import pytest
 from service_helpers import WINDOW, frame_json, random_sequence
 
-from service.cli import main
+from curve_core.cli import main
 
 
 def free_port() -> int:
@@ -29,7 +29,7 @@ def start_server(checkpoint: Path, port: int, **env: str) -> subprocess.Popen[by
     environ = {k: v for k, v in os.environ.items() if not k.startswith("CURVE_")}
     environ.update(CURVE_CHECKPOINT=str(checkpoint), CURVE_LOG_LEVEL="warning", **env)
     return subprocess.Popen(
-        [sys.executable, "-m", "service.cli", "serve", "--host", "127.0.0.1", "--port", str(port)],
+        [sys.executable, "-m", "curve_core.cli", "serve", "--host", "127.0.0.1", "--port", str(port)],
         env=environ,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,

@@ -24,7 +24,9 @@ from curve_core.lab.sim import PRESETS, generate_sequences, get_preset  # noqa: 
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
     parser.add_argument("--preset", choices=[*PRESETS, "all"], default="source")
     parser.add_argument("--num", type=int, default=None, help="sequences (default: the preset's)")
     parser.add_argument("--seed", type=int, default=0)

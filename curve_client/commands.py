@@ -1,0 +1,58 @@
+"""The clients' ``curve`` subcommands: ``replay``."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from curve_core.cli.command import Command
+
+log = logging.getLogger(__name__)
+
+
+def _replay_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--url", default="http://127.0.0.1:8000", help="server base URL")
+    parser.add_argument("--session", default="replay", help="session id to post to")
+    parser.add_argument("--api-key", default=None, help="X-API-Key, when the server wants one")
+    parser.add_argument("--timeout", type=float, default=10.0, help="seconds per request")
+    source = parser.add_mutually_exclusive_group()
+    source.add_argument("--dota", metavar="CLIP", default=None, help="a DoTA clip by name")
+    source.add_argument("--frames", type=Path, default=None, help="a JSON file of frame objects")
+    parser.add_argument(
+        "--preset", default="source", help="generator preset (without --dota/--frames)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="generator seed")
+    parser.add_argument("--index", type=int, default=0, help="which generated sequence")
+
+
+def _replay(args: argparse.Namespace) -> int:
+    import httpx
+
+    from curve_client.replay import dota_frames, file_frames, latency_summary, replay, sim_frames
+
+    if args.frames is not None:
+        frames, what = file_frames(args.frames)
+    elif args.dota is not None:
+        frames, what = dota_frames(args.dota)
+    else:
+        frames, what = sim_frames(args.preset, args.seed, args.index)
+    if not args.verbose:  # one line per request from httpx would drown the table
+        logging.getLogger("httpx").setLevel(logging.WARNING)
+    headers = {"X-API-Key": args.api_key} if args.api_key else {}
+    out = sys.stdout  # the command's output: one line per frame
+    out.write(f"# {what}: {len(frames)} frames -> {args.url} session {args.session}\n")
+    with httpx.Client(base_url=args.url, headers=headers, timeout=args.timeout) as client:
+        try:
+            results = replay(
+                client, args.session, frames, on_frame=lambda r: out.write(r.line() + "\n")
+            )
+        except httpx.HTTPError as exc:
+            log.error("replay failed: %s", exc)
+            return 1
+    out.write(f"# {latency_summary(results)}\n")
+    return 0
+
+
+replay = Command("replay", "replay a sequence against a running server", _replay_arguments, _replay)

@@ -1,0 +1,87 @@
+"""The three layers hold: the core stays light, the service imports no lab code, one CLI."""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from curve_core.cli import build_parser, discover
+
+ROOT = Path(__file__).resolve().parents[1]
+COMMANDS = {"serve", "train", "evaluate", "report", "plot", "replay", "sim", "bench", "openapi"}
+
+
+def _python(code: str) -> str:
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True
+    )
+    return done.stdout
+
+
+def test_curve_help_lists_every_subcommand_and_imports_no_torch() -> None:
+    out = _python(
+        "import contextlib, io, sys\n"
+        "from curve_core.cli import main\n"
+        "buf = io.StringIO()\n"
+        "with contextlib.redirect_stdout(buf), contextlib.suppress(SystemExit):\n"
+        "    main(['--help'])\n"
+        "heavy = sorted(m for m in ('torch', 'numpy', 'fastapi', 'sklearn') if m in sys.modules)\n"
+        "print(buf.getvalue()); print('HEAVY', heavy)\n"
+    )
+    assert "HEAVY []" in out
+    for name in COMMANDS:
+        assert f"    {name} " in out, name
+
+
+def test_creating_the_app_imports_no_lab_code() -> None:
+    out = _python(
+        "import sys\n"
+        "from service.main import create_app\n"
+        "from service.settings import Settings\n"
+        "create_app(Settings())\n"
+        "bad = ('sklearn', 'matplotlib', 'curve_core.lab')\n"
+        "print(sorted(m for m in sys.modules if m.startswith(bad)))\n"
+    )
+    assert out.strip() == "[]"
+
+
+def test_the_core_contract_covers_every_core_module() -> None:
+    contracts = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
+    core = next(c for c in contracts["contracts"] if "curve_core.lab" in c["forbidden_modules"])
+    listed = set(core["source_modules"])
+    package = ROOT / "curve_core"
+    modules = {
+        "curve_core." + (p.stem if p.is_file() else p.name)
+        for p in package.iterdir()
+        if (p.suffix == ".py" and p.stem != "__init__") or (p / "__init__.py").exists()
+    }
+    assert modules - {"curve_core.lab"} == listed
+
+
+def test_every_subcommand_is_registered_once() -> None:
+    names = [c.name for c in discover()]
+    assert sorted(names) == sorted(COMMANDS)
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_every_flag_has_help_and_shows_its_default(name: str) -> None:
+    parser = build_parser([name], discover())
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    command = sub.choices[name]
+    assert command.formatter_class is argparse.ArgumentDefaultsHelpFormatter
+    for action in command._actions:
+        if isinstance(action, argparse._HelpAction):
+            continue
+        assert action.help and action.help != argparse.SUPPRESS, (name, action.dest)
+
+
+def test_curve_version() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "curve_core.cli", "--version"], capture_output=True, text=True
+    )
+    assert out.returncode == 0 and out.stdout.startswith("curve ")
