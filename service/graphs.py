@@ -1,47 +1,65 @@
-"""Stored frames to API graphs, and the graph statistics both graph-returning routes share."""
+"""Processed frames to API graphs, and the graph statistics both graph-returning routes share.
+
+The wire form is read straight off the record's blocks (their field names are the schema's, a
+test keeps them equal); pydantic validates the result once, with the response model.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
+from curve_core.features import Anchor
+from curve_core.graph import EDGE_DTYPE, NO_TRACK, category_names
 from curve_core.graph_stats import graph_stats as core_graph_stats
-from service.schemas.common import (
-    FrameGraph,
-    GraphEdge,
-    GraphNode,
-    GraphStats,
-    ImageSize,
-    WindowInfo,
-)
-from service.store.base import FrameRecord
+from service.records import GraphFrame
+from service.schemas.common import FrameGraph, GraphStats, WindowInfo
+
+EDGE_FIELDS = EDGE_DTYPE.names
 
 
-def frame_graph(frame: FrameRecord) -> FrameGraph:
-    """One frame's sparse scene graph; node ``id`` is the index edges refer to."""
-    return FrameGraph(
-        frame_index=frame.frame_index,
-        timestamp=frame.timestamp,
-        image=ImageSize(width=frame.width, height=frame.height),
-        nodes=[
-            GraphNode(
-                id=i,
-                category=n.category,
-                bbox=n.bbox,
-                anchor=n.anchor,
-                track_id=n.track_id,
-                name=n.name,
+def _nodes(frame: GraphFrame, anchors: Sequence[Anchor]) -> list[dict[str, Any]]:
+    nodes = frame.nodes
+    names = [a.name for a in anchors]
+    return [
+        {
+            "id": i,
+            "category": category,
+            "bbox": bbox,
+            "anchor": anchor,
+            "track_id": None if track == NO_TRACK else track,
+            "name": names[i] if anchor else None,
+        }
+        for i, (category, bbox, anchor, track) in enumerate(
+            zip(
+                category_names(nodes),
+                nodes["bbox"].tolist(),
+                nodes["anchor"].tolist(),
+                nodes["track_id"].tolist(),
+                strict=True,
             )
-            for i, n in enumerate(frame.nodes)
-        ],
-        edges=[GraphEdge(**e._asdict()) for e in frame.edges],
+        )
+    ]
+
+
+def frame_graph(frame: GraphFrame, anchors: Sequence[Anchor]) -> FrameGraph:
+    """One frame's sparse scene graph; node ``id`` is the index edges refer to."""
+    return FrameGraph.model_validate(
+        {
+            "frame_index": frame.frame_index,
+            "timestamp": frame.timestamp,
+            "image": {"width": frame.width, "height": frame.height},
+            "nodes": _nodes(frame, anchors),
+            "edges": [dict(zip(EDGE_FIELDS, row, strict=True)) for row in frame.edges.tolist()],
+        }
     )
 
 
-def graph_stats(frames: Sequence[FrameRecord]) -> GraphStats:
-    """The paper's graph metrics over frames, as :func:`curve_core.graph_stats.graph_stats` defines
-    them (the model card's tables use the same function)."""
+def graph_stats(frames: Sequence[GraphFrame]) -> GraphStats:
+    """The paper's graph metrics over frames, as :func:`curve_core.graph_stats.graph_stats`
+    defines them (the model card's tables use the same function)."""
     edges = np.array([len(f.edges) for f in frames], dtype=np.float64)
     nodes = np.array([len(f.nodes) for f in frames], dtype=np.float64)
     return GraphStats(**core_graph_stats(edges, nodes))

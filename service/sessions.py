@@ -8,36 +8,43 @@ from dataclasses import dataclass
 import numpy as np
 
 from curve_core.features import Frame
-from service.engine import Engine, JobResult, PreparedFrame
+from service.engine import Engine
 from service.errors import FrameOutOfOrder, InvalidInput
-from service.store.base import FrameRecord, SessionState, SessionStore
+from service.inference.inputs import PreparedFrame
+from service.inference.runner import JobResult
+from service.records import GraphFrame
+from service.store.base import SessionState, SessionStore
 
 
 @dataclass(frozen=True)
 class WindowPrediction:
-    """A prediction over a window of frames (oldest first)."""
+    """A prediction over a window of frames (oldest first); ``frames`` are the window's."""
 
-    frames: tuple[FrameRecord, ...]
+    frames: tuple[GraphFrame, ...]
     collision_probability: float
     uncertainty: float
     uncertain: bool
 
+    @property
+    def last(self) -> GraphFrame:
+        return self.frames[-1]
 
-def _record(prepared: PreparedFrame, result: JobResult, k: int) -> FrameRecord:
-    return FrameRecord(
+
+def _graph_frame(prepared: PreparedFrame, result: JobResult, k: int) -> GraphFrame:
+    return GraphFrame(
         frame_index=prepared.frame_index,
         timestamp=prepared.timestamp,
         width=prepared.width,
         height=prepared.height,
         nodes=prepared.nodes,
-        embedding=result.embeddings[k],
         edges=result.edges[k],
+        embedding=result.embeddings[k],
     )
 
 
 async def post_frame(
     store: SessionStore, engine: Engine, session_id: str, frame: Frame
-) -> SessionState:
+) -> WindowPrediction:
     """Add one frame to a session (creating it) and predict over its window.
 
     Only the new frame is encoded; the frames before it contribute their cached embeddings.
@@ -61,16 +68,21 @@ async def post_frame(
             await store.reserve(session_id)
             state = SessionState.new(session_id, store.now())
         result = await engine.infer([prepared.features], state.history(engine.window))
-        new_state = state.with_frame(
-            _record(prepared, result, 0),
+        prediction_state = state.with_frame(
+            _graph_frame(prepared, result, 0),
             engine.window,
             probability=result.probability,
             uncertainty=result.uncertainty,
             uncertain=engine.is_uncertain(result.uncertainty),
             now=store.now(),
         )
-        await store.put(new_state)
-    return new_state
+        await store.put(prediction_state)
+    return WindowPrediction(
+        frames=prediction_state.frames,
+        collision_probability=result.probability,
+        uncertainty=result.uncertainty,
+        uncertain=prediction_state.uncertain,
+    )
 
 
 async def predict_window(engine: Engine, frames: Sequence[Frame]) -> WindowPrediction:
@@ -86,7 +98,7 @@ async def predict_window(engine: Engine, frames: Sequence[Frame]) -> WindowPredi
     prepared = [engine.prepare(f) for f in frames]
     result = await engine.infer([p.features for p in prepared], np.zeros((0, 0), np.float32))
     return WindowPrediction(
-        frames=tuple(_record(p, result, k) for k, p in enumerate(prepared)),
+        frames=tuple(_graph_frame(p, result, k) for k, p in enumerate(prepared)),
         collision_probability=result.probability,
         uncertainty=result.uncertainty,
         uncertain=engine.is_uncertain(result.uncertainty),

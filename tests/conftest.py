@@ -1,39 +1,25 @@
-"""Shared fixtures: seeded RNGs and a tiny model factory."""
+"""Shared fixtures: seeded RNGs, tiny models, and a small seeded checkpoint on disk."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
+from curve_core.checkpoint import save_checkpoint
 from curve_core.config import CurveConfig
+from curve_core.drift import summarise
 from curve_core.model.curve import CurveModel
+from tests.factories import tiny_config
+from tests.service.helpers import SMALL, model_outputs, reference_frames
 
 
 @pytest.fixture(autouse=True)
 def _seed() -> None:
     torch.manual_seed(0)
-
-
-def tiny_config(**overrides: object) -> CurveConfig:
-    """A small CURVE config for fast tests (same structure as the default, narrower layers)."""
-    base: dict[str, object] = dict(
-        node_latent_dim=8,
-        encoder_hidden=16,
-        num_relations=4,
-        num_prototypes=6,
-        gate_hidden=4,
-        attention_dim=4,
-        score_hidden=8,
-        gcn_hidden=12,
-        temporal_in=10,
-        lstm_hidden=6,
-        head_hidden=8,
-        window=5,
-    )
-    base.update(overrides)
-    return CurveConfig(**base)  # type: ignore[arg-type]
 
 
 @pytest.fixture
@@ -45,3 +31,21 @@ def make_config() -> Callable[..., CurveConfig]:
 @pytest.fixture
 def tiny_model() -> CurveModel:
     return CurveModel(tiny_config()).eval()
+
+
+@pytest.fixture(scope="session")
+def checkpoint_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small seeded CURVE checkpoint whose reference is its own output on source windows."""
+    torch.manual_seed(7)
+    model = CurveModel(tiny_config(**SMALL)).eval()
+    uncertainty, probability = model_outputs(model, reference_frames(400))
+    reference = {
+        "n": len(uncertainty),
+        "split": "test-source",
+        "uncertainty": summarise(uncertainty),
+        "collision_probability": summarise(probability),
+        "uncertainty_threshold": float(np.quantile(uncertainty, 0.5)),
+    }
+    path = tmp_path_factory.mktemp("weights") / "curve-test"
+    save_checkpoint(model, path, name="curve-test", version="0.1.0", meta={"reference": reference})
+    return path

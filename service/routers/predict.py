@@ -27,7 +27,7 @@ async def predict(request: PredictRequest, engine: EngineDep) -> PredictResponse
         uncertainty=result.uncertainty,
         uncertain=result.uncertain,
         window=window_info(len(result.frames), engine.window),
-        frames=[frame_graph(f) for f in result.frames],
+        frames=[frame_graph(f, engine.config.anchors) for f in result.frames],
         stats=graph_stats(result.frames),
         model=ModelRef(name=engine.name, version=engine.version),
     )

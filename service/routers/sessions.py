@@ -39,15 +39,15 @@ async def post_frame(
     include_graph: Annotated[bool, Query(description="false omits the graph")] = True,
 ) -> FrameResponse:
     """The first frame creates the session; later ones need a higher ``frame_index``."""
-    state = await usecases.post_frame(store, engine, session_id, frame.to_core())
+    prediction = await usecases.post_frame(store, engine, session_id, frame.to_core())
     return FrameResponse(
         session_id=session_id,
-        frame_index=state.last_frame_index,
-        window=window_info(len(state.frames), engine.window),
-        collision_probability=state.collision_probability,
-        uncertainty=state.uncertainty,
-        uncertain=state.uncertain,
-        graph=frame_graph(state.frames[-1]) if include_graph else None,
+        frame_index=prediction.last.frame_index,
+        window=window_info(len(prediction.frames), engine.window),
+        collision_probability=prediction.collision_probability,
+        uncertainty=prediction.uncertainty,
+        uncertain=prediction.uncertain,
+        graph=frame_graph(prediction.last, engine.config.anchors) if include_graph else None,
         model=ModelRef(name=engine.name, version=engine.version),
     )
 
@@ -81,7 +81,7 @@ async def get_graph(session_id: SessionId, engine: EngineDep, store: StoreDep) -
     return SessionGraph(
         session_id=session_id,
         window=window_info(len(state.frames), engine.window),
-        frames=[frame_graph(f) for f in state.frames],
+        frames=[frame_graph(f, engine.config.anchors) for f in state.frames],
         stats=graph_stats(state.frames),
     )
 

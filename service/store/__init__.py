@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from service.settings import Settings
-from service.store.base import EdgeRecord, FrameRecord, NodeRecord, SessionState, SessionStore
+from service.store.base import SessionState, SessionStore
 from service.store.memory import MemoryStore
 
 
@@ -33,10 +33,7 @@ def create_store(
 
 
 __all__ = [
-    "EdgeRecord",
-    "FrameRecord",
     "MemoryStore",
-    "NodeRecord",
     "SessionState",
     "SessionStore",
     "create_store",

@@ -2,9 +2,9 @@
 
 A session is a rolling window of the last T frames a client posted. Each frame keeps what the
 model computed for it (its graph embedding and kept edges), so a new frame is encoded alone and
-only the temporal module re-runs over the window. Records are plain data -- ints, floats,
-strings, tuples and one float32 vector per frame -- with ``to_dict``/``from_dict``, so a shared
-store (Redis, a later issue) can serialise them without knowing the model.
+only the temporal module re-runs over the window. Frames are :class:`~service.records.GraphFrame`
+records, the same the model path produced; :mod:`service.store.codec` serialises them for a
+store that keeps bytes.
 """
 
 from __future__ import annotations
@@ -13,75 +13,10 @@ import abc
 from collections.abc import Callable
 from contextlib import AbstractAsyncContextManager
 from dataclasses import dataclass, replace
-from typing import Any, NamedTuple
 
 import numpy as np
 
-
-class NodeRecord(NamedTuple):
-    """A graph node: anchors first; ``bbox`` in pixels of the frame's image."""
-
-    category: str
-    bbox: tuple[float, float, float, float]
-    anchor: bool
-    track_id: int | None
-    name: str | None
-
-
-class EdgeRecord(NamedTuple):
-    """A kept, typed edge between node indices (as :class:`curve_core.model.outputs.Edge`)."""
-
-    source: int
-    target: int
-    type: int
-    score: float
-    sigma: float
-    weight: float
-
-
-def _frozen_vector(values: Any) -> np.ndarray:
-    vec = np.array(values, dtype=np.float32).reshape(-1)
-    vec.flags.writeable = False
-    return vec
-
-
-@dataclass(frozen=True)
-class FrameRecord:
-    """One posted frame with its cached encoding: ``embedding`` is ``float32 (D,)``."""
-
-    frame_index: int
-    timestamp: float | None
-    width: int
-    height: int
-    nodes: tuple[NodeRecord, ...]
-    embedding: np.ndarray
-    edges: tuple[EdgeRecord, ...]
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "embedding", _frozen_vector(self.embedding))
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "frame_index": self.frame_index,
-            "timestamp": self.timestamp,
-            "width": self.width,
-            "height": self.height,
-            "nodes": [list(n) for n in self.nodes],
-            "embedding": self.embedding.tolist(),
-            "edges": [list(e) for e in self.edges],
-        }
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> FrameRecord:
-        return cls(
-            frame_index=int(data["frame_index"]),
-            timestamp=data["timestamp"],
-            width=int(data["width"]),
-            height=int(data["height"]),
-            nodes=tuple(NodeRecord(c, tuple(b), bool(a), t, n) for c, b, a, t, n in data["nodes"]),
-            embedding=_frozen_vector(data["embedding"]),
-            edges=tuple(EdgeRecord(*e) for e in data["edges"]),
-        )
+from service.records import GraphFrame
 
 
 @dataclass(frozen=True)
@@ -93,7 +28,7 @@ class SessionState:
     """
 
     session_id: str
-    frames: tuple[FrameRecord, ...]
+    frames: tuple[GraphFrame, ...]
     collision_probability: float
     uncertainty: float
     uncertain: bool
@@ -111,7 +46,7 @@ class SessionState:
 
     def with_frame(
         self,
-        frame: FrameRecord,
+        frame: GraphFrame,
         capacity: int,
         *,
         probability: float,
@@ -134,29 +69,6 @@ class SessionState:
     def new(cls, session_id: str, now: float) -> SessionState:
         """An empty session (never stored empty: the first frame is added before ``put``)."""
         return cls(session_id, (), 0.0, 0.0, False, created_at=now, updated_at=now)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "session_id": self.session_id,
-            "frames": [f.to_dict() for f in self.frames],
-            "collision_probability": self.collision_probability,
-            "uncertainty": self.uncertainty,
-            "uncertain": self.uncertain,
-            "created_at": self.created_at,
-            "updated_at": self.updated_at,
-        }
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> SessionState:
-        return cls(
-            session_id=data["session_id"],
-            frames=tuple(FrameRecord.from_dict(f) for f in data["frames"]),
-            collision_probability=float(data["collision_probability"]),
-            uncertainty=float(data["uncertainty"]),
-            uncertain=bool(data["uncertain"]),
-            created_at=float(data["created_at"]),
-            updated_at=float(data["updated_at"]),
-        )
 
 
 EvictionHook = Callable[[str], None]  # called with the reason: "ttl" or "capacity"

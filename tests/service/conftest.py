@@ -6,36 +6,12 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
-import torch
 from fastapi.testclient import TestClient
-from service_helpers import SMALL, FakeClock, model_outputs, reference_frames
 
-from curve_core.checkpoint import save_checkpoint
-from curve_core.config import CurveConfig
-from curve_core.drift import summarise
-from curve_core.model.curve import CurveModel
 from service.main import create_app
 from service.settings import Settings
-
-
-@pytest.fixture(scope="session")
-def checkpoint_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A small seeded CURVE checkpoint whose reference is its own output on source windows."""
-    torch.manual_seed(7)
-    model = CurveModel(CurveConfig(**SMALL)).eval()
-    uncertainty, probability = model_outputs(model, reference_frames(400))
-    reference = {
-        "n": len(uncertainty),
-        "split": "test-source",
-        "uncertainty": summarise(uncertainty),
-        "collision_probability": summarise(probability),
-        "uncertainty_threshold": float(np.quantile(uncertainty, 0.5)),
-    }
-    path = tmp_path_factory.mktemp("weights") / "curve-test"
-    save_checkpoint(model, path, name="curve-test", version="0.1.0", meta={"reference": reference})
-    return path
+from tests.service.helpers import FakeClock
 
 
 @pytest.fixture(autouse=True)

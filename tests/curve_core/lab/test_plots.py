@@ -13,7 +13,7 @@ from curve_core.cli import main
 from curve_core.lab.metrics import uncertainty_by_correctness, uncertainty_separation
 from curve_core.lab.plots import plot_report
 from curve_core.model.curve import CurveModel
-from tests.conftest import tiny_config
+from tests.factories import tiny_config
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

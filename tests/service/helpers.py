@@ -13,6 +13,7 @@ from curve_core.frame_json import frame_to_json
 from curve_core.model.curve import CurveModel
 
 WINDOW = 4
+# The service suite's model size (through the one config factory, tests/factories.py).
 SMALL = dict(
     window=WINDOW,
     node_latent_dim=16,

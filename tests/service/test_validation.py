@@ -7,7 +7,8 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from service_helpers import WINDOW
+
+from tests.service.helpers import WINDOW
 
 PROBLEM = "application/problem+json"
 CAR = {"category": "car", "bbox": [10.0, 10.0, 40.0, 30.0], "track_id": 1, "score": 0.9}

@@ -6,7 +6,6 @@ import dataclasses
 
 import numpy as np
 import pytest
-from sim_reference import reference_overlap
 
 from curve_core.features import CATEGORIES, Frame
 from curve_core.lab.sim import (
@@ -19,6 +18,7 @@ from curve_core.lab.sim import (
     sample_windows,
 )
 from curve_core.lab.sim.collision import rect_corners
+from tests.curve_core.lab.sim.sim_reference import reference_overlap
 
 
 def _frames_key(frames: list[Frame]) -> list[tuple]:

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import torch
 from fastapi.testclient import TestClient
-from service_helpers import WINDOW, domain_windows, frame_json, model_outputs, random_sequence
 
 from curve_core.batching import frames_to_tensors
 from curve_core.checkpoint import load_checkpoint
+from tests.service.helpers import WINDOW, domain_windows, frame_json, model_outputs, random_sequence
 
 URL = "/v1/sessions/{}/frames"
 

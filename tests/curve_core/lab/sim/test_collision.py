@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 import pytest
-from sim_reference import reference_overlap
 
 from curve_core.lab.sim.collision import rect_corners, rects_intersect
+from tests.curve_core.lab.sim.sim_reference import reference_overlap
 
 
 def test_corners_counter_clockwise_and_sized() -> None:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from fastapi.testclient import TestClient
 from prometheus_client.parser import text_string_to_metric_families
-from service_helpers import domain_windows, frame_json, random_sequence
 
 from service.metrics import METRIC_NAMES
+from tests.service.helpers import domain_windows, frame_json, random_sequence
 
 
 def families(client: TestClient) -> dict[str, object]:

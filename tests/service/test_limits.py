@@ -14,10 +14,10 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 from prometheus_client.parser import text_string_to_metric_families
-from service_helpers import WINDOW, FakeClock, frame_json, random_sequence
 
 from service.main import create_app
 from service.settings import Settings
+from tests.service.helpers import WINDOW, FakeClock, frame_json, random_sequence
 
 FRAMES = [frame_json(f) for f in random_sequence(11, 8)]
 
@@ -136,14 +136,14 @@ async def running(app: FastAPI) -> AsyncIterator[httpx.AsyncClient]:
 
 
 def slow_compute(app: FastAPI, delay_s: float) -> None:
-    engine = app.state.engine
-    compute = engine.compute
+    worker = app.state.engine.worker
+    compute = worker.compute
 
     def slow(jobs: Any) -> Any:
         time.sleep(delay_s)
         return compute(jobs)
 
-    engine.compute = slow
+    worker.compute = slow
 
 
 class Gate:
@@ -151,15 +151,15 @@ class Gate:
 
     def __init__(self, app: FastAPI) -> None:
         self.entered, self.opened = threading.Event(), threading.Event()
-        engine = app.state.engine
-        compute = engine.compute
+        worker = app.state.engine.worker
+        compute = worker.compute
 
         def gated(jobs: Any) -> Any:
             self.entered.set()
             self.opened.wait(10)
             return compute(jobs)
 
-        engine.compute = gated
+        worker.compute = gated
 
 
 async def until(condition: Callable[[], bool], timeout_s: float = 5.0) -> None:
@@ -178,7 +178,7 @@ async def test_full_queue_is_503_with_retry_after(make_settings) -> None:
         first = asyncio.create_task(client.post("/v1/sessions/a/frames", json=frame(0)))
         await asyncio.to_thread(gate.entered.wait, 5)  # a is on the worker
         queued = asyncio.create_task(client.post("/v1/sessions/b/frames", json=frame(0)))
-        await until(lambda: app.state.engine._queue.full())  # b waits in the queue
+        await until(lambda: app.state.engine.worker.queue_full())  # b waits in the queue
         refused = await client.post("/v1/sessions/c/frames", json=frame(0))
         assert refused.status_code == 503
         assert refused.headers["retry-after"] == "2"

@@ -1,4 +1,4 @@
-"""The in-process store and its plain-data records."""
+"""The in-process store, and the records it keeps round-tripping exactly."""
 
 from __future__ import annotations
 
@@ -7,11 +7,15 @@ import json
 
 import numpy as np
 import pytest
-from service_helpers import FakeClock
 
+from curve_core.features import Anchor, Detection
+from curve_core.graph import EDGE_DTYPE, node_block
 from service.errors import SessionBusy, SessionCapacityExceeded
-from service.store.base import EdgeRecord, FrameRecord, NodeRecord, SessionState
+from service.records import GraphFrame
+from service.store.base import SessionState
+from service.store.codec import state_from_dict, state_to_dict
 from service.store.memory import MemoryStore
+from tests.service.helpers import FakeClock
 
 
 @pytest.fixture
@@ -19,18 +23,18 @@ def anyio_backend() -> str:
     return "asyncio"
 
 
-def record(index: int, dim: int = 3) -> FrameRecord:
-    return FrameRecord(
+def record(index: int, dim: int = 3) -> GraphFrame:
+    anchors = [Anchor("ego", "ego_car", (0.42, 0.86, 0.58, 1.0))]
+    detections = [Detection("car", (1.0, 2.0, 3.0, 4.0), 7), Detection("ped", (5.5, 6.0, 7.0, 9.1))]
+    edges = np.array([(1, 0, 2, 0.9, 0.4, 1.0), (2, 0, 5, 1 / 3, 0.123456789, 0.7)], EDGE_DTYPE)
+    return GraphFrame(
         frame_index=index,
         timestamp=index / 10,
         width=128,
         height=72,
-        nodes=(
-            NodeRecord("ego_car", (54.0, 62.0, 74.0, 72.0), True, None, "ego"),
-            NodeRecord("car", (1.0, 2.0, 3.0, 4.0), False, 7, None),
-        ),
-        embedding=np.arange(dim, dtype=np.float32) + index,
-        edges=(EdgeRecord(1, 0, 2, 0.9, 0.4, 1.0),),
+        nodes=node_block(anchors, detections, 128, 72),
+        edges=edges,
+        embedding=np.arange(dim, dtype=np.float32) / 7 + index,
     )
 
 
@@ -43,15 +47,25 @@ def state(session_id: str, frames: int, now: float = 0.0, capacity: int = 4) -> 
     return s
 
 
-def test_records_survive_a_json_round_trip() -> None:
+def test_records_survive_a_json_round_trip_exactly() -> None:
     original = state("a", 3)
-    restored = SessionState.from_dict(json.loads(json.dumps(original.to_dict())))
+    restored = state_from_dict(json.loads(json.dumps(state_to_dict(original))))
     assert restored.session_id == original.session_id
     assert restored.last_frame_index == 2
     for a, b in zip(restored.frames, original.frames, strict=True):
-        assert a.nodes == b.nodes and a.edges == b.edges
-        assert a.embedding.dtype == np.float32
-        np.testing.assert_array_equal(a.embedding, b.embedding)
+        for name in ("nodes", "edges", "embedding"):
+            got, want = getattr(a, name), getattr(b, name)
+            assert got.dtype == want.dtype and got.tobytes() == want.tobytes(), name
+        assert (a.frame_index, a.timestamp, a.width, a.height) == (
+            b.frame_index, b.timestamp, b.width, b.height
+        )  # fmt: skip
+
+
+def test_records_are_read_only() -> None:
+    frame = record(0)
+    for block in (frame.nodes, frame.edges, frame.embedding):
+        with pytest.raises(ValueError, match="read-only"):
+            block[0] = block[1]
 
 
 def test_the_window_keeps_the_last_T_frames_and_their_history() -> None:

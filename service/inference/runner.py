@@ -1,0 +1,85 @@
+"""The model's work for a batch of jobs: encode every new frame at once, then every window."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from curve_core.batching import pad_features
+from curve_core.checkpoint import Checkpoint
+from curve_core.graph import edge_blocks
+
+
+@dataclass(frozen=True)
+class JobResult:
+    """What one job gets back: per new frame its embedding and its ``EDGE_DTYPE`` block."""
+
+    embeddings: np.ndarray  # float32 (F, D)
+    edges: tuple[np.ndarray, ...]  # F blocks (E_f,)
+    probability: float
+    uncertainty: float
+
+
+Job = tuple[Sequence[np.ndarray], np.ndarray]
+"""New frames' features ``[(N_f, 15), ...]`` and the cached embeddings before them ``(H, D)``."""
+
+
+class ModelRunner:
+    """A loaded checkpoint in eval mode, and what the service needs to know of it.
+
+    Args:
+        checkpoint (Checkpoint): loaded and verified by ``load_checkpoint``.
+    """
+
+    def __init__(self, checkpoint: Checkpoint) -> None:
+        self.checkpoint = checkpoint
+        self.model = checkpoint.model.eval()
+        self.config = checkpoint.config
+        self.reference: dict[str, Any] | None = checkpoint.meta.get("reference")
+        threshold = (self.reference or {}).get("uncertainty_threshold")
+        self.uncertainty_threshold = math.inf if threshold is None else float(threshold)
+
+    @property
+    def window(self) -> int:
+        """T: frames per rolling window."""
+        return self.config.window
+
+    def is_uncertain(self, uncertainty: float) -> bool:
+        return uncertainty > self.uncertainty_threshold
+
+    @torch.inference_mode()
+    def compute(self, jobs: Sequence[Job]) -> list[JobResult]:
+        """Run a batch: one ``encode_frames`` over every job's new frames, one ``temporal``.
+
+        Each job's window is its last ``T`` frames (history then new), left-aligned. The
+        result for a job does not depend on the other jobs of the batch (tested).
+        """
+        flat = [f for features, _ in jobs for f in features]
+        x, node_mask = pad_features(flat)  # (F, N, 15), (F, N)
+        encoding = self.model.encode_frames(x, node_mask)
+        embeddings = encoding.embedding.float().numpy()  # (F, D)
+        edges = edge_blocks(encoding)
+        windows, spans, start = [], [], 0
+        for features, history in jobs:
+            new = embeddings[start : start + len(features)]  # (F_j, D)
+            spans.append((start, start + len(features)))
+            start += len(features)
+            seq = np.concatenate([history, new]) if len(history) else new
+            windows.append(seq[-self.window :])
+        t = max(len(w) for w in windows)
+        batch = np.zeros((len(jobs), t, embeddings.shape[1]), dtype=np.float32)  # (B, T, D)
+        frame_mask = np.zeros((len(jobs), t), dtype=bool)  # (B, T), left-aligned
+        for b, w in enumerate(windows):
+            batch[b, : len(w)], frame_mask[b, : len(w)] = w, True
+        pred = self.model.temporal(torch.from_numpy(batch), torch.from_numpy(frame_mask))
+        return [
+            JobResult(embeddings[s:e].copy(), tuple(edges[s:e]), float(p), float(u))
+            for (s, e), p, u in zip(
+                spans, pred.probability.tolist(), pred.uncertainty.tolist(), strict=True
+            )
+        ]

@@ -1,0 +1,51 @@
+"""The service's one record of a processed frame: its graph and its cached embedding.
+
+Built once when the model has run (nodes from input preparation, edges from
+:func:`curve_core.graph.edge_blocks`), kept as it is in a session, and written to the wire from
+its blocks (:mod:`service.graphs`). Blocks are read-only, so a record can be shared.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from curve_core.graph import EDGE_DTYPE, NODE_DTYPE
+
+
+def _frozen(values: Any, dtype: Any) -> np.ndarray:
+    """A read-only view (no copy when ``values`` already has the dtype)."""
+    block = np.asarray(values, dtype=dtype).view()
+    block.flags.writeable = False
+    return block
+
+
+@dataclass(frozen=True)
+class GraphFrame:
+    """One frame the model processed.
+
+    Attributes:
+        nodes: ``NODE_DTYPE (N,)``, anchors first; ``bbox`` in pixels (clipped into the image).
+        edges: ``EDGE_DTYPE (E,)``, the kept edges.
+        embedding: ``float32 (D,)``, the frame's graph embedding :math:`g_t`.
+    """
+
+    frame_index: int
+    timestamp: float | None
+    width: int
+    height: int
+    nodes: np.ndarray
+    edges: np.ndarray
+    embedding: np.ndarray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "nodes", _frozen(self.nodes, NODE_DTYPE))
+        object.__setattr__(self, "edges", _frozen(self.edges, EDGE_DTYPE))
+        object.__setattr__(self, "embedding", _frozen(self.embedding, np.float32).reshape(-1))
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the frame's blocks."""
+        return self.nodes.nbytes + self.edges.nbytes + self.embedding.nbytes

@@ -1,0 +1,91 @@
+"""The model runner's batched compute equals plain runs; input preparation clips and orders."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from curve_core.batching import pad_features
+from curve_core.checkpoint import load_checkpoint
+from curve_core.features import Detection, Frame
+from curve_core.graph import EDGE_DTYPE, NO_TRACK, edge_blocks
+from service.errors import InvalidInput
+from service.inference.inputs import FrameLimits
+from service.inference.runner import ModelRunner
+from tests.service.helpers import WINDOW, model_outputs, random_sequence
+
+
+@pytest.fixture(scope="module")
+def runner(checkpoint_path) -> ModelRunner:
+    return ModelRunner(load_checkpoint(checkpoint_path))
+
+
+@pytest.fixture(scope="module")
+def limits(runner: ModelRunner) -> FrameLimits:
+    return FrameLimits(max_detections=8, bbox_tolerance=0.02, anchors=runner.config.anchors)
+
+
+def features(limits: FrameLimits, frames: list[Frame]) -> list[np.ndarray]:
+    return [limits.prepare(f).features for f in frames]
+
+
+def test_a_batch_of_jobs_equals_each_job_alone(runner: ModelRunner, limits: FrameLimits) -> None:
+    jobs = [
+        (features(limits, random_sequence(seed, n)), np.zeros((0, 0)))
+        for seed, n in ((1, 1), (2, WINDOW), (3, 2))
+    ]
+    together = runner.compute(jobs)
+    for job, batched in zip(jobs, together, strict=True):
+        (alone,) = runner.compute([job])
+        assert batched.probability == pytest.approx(alone.probability, abs=1e-6)
+        assert batched.uncertainty == pytest.approx(alone.uncertainty, abs=1e-6)
+        np.testing.assert_allclose(batched.embeddings, alone.embeddings, atol=1e-6)
+        for got, want in zip(batched.edges, alone.edges, strict=True):
+            for name in ("source", "target", "type"):  # same edges and types
+                np.testing.assert_array_equal(got[name], want[name])
+            for name in ("score", "sigma", "weight"):
+                np.testing.assert_allclose(got[name], want[name], atol=1e-5)
+
+
+def test_cached_history_equals_encoding_the_whole_window(
+    runner: ModelRunner, limits: FrameLimits
+) -> None:
+    frames = random_sequence(4, WINDOW + 2)  # longer than T: the oldest frames fall out
+    feats = features(limits, frames)
+    (full,) = runner.compute([(feats, np.zeros((0, 0)))])
+    (last,) = runner.compute([(feats[-1:], full.embeddings[:-1])])
+    assert last.probability == pytest.approx(full.probability, abs=1e-6)
+    assert last.uncertainty == pytest.approx(full.uncertainty, abs=1e-6)
+    uncertainty, probability = model_outputs(runner.model, [frames[-WINDOW:]])
+    assert full.probability == pytest.approx(float(probability[0]), abs=1e-5)
+    assert full.uncertainty == pytest.approx(float(uncertainty[0]), abs=1e-5)
+
+
+def test_prepare_clips_boxes_and_puts_anchors_first(limits: FrameLimits) -> None:
+    frame = Frame(200, 100, [Detection("ped", (-2.0, 10.0, 203.0, 101.0), track_id=3)])
+    prepared = limits.prepare(frame)
+    anchors = limits.anchors
+    assert prepared.features.shape == (len(anchors) + 1, 15)
+    assert prepared.nodes["anchor"].tolist() == [True] * len(anchors) + [False]
+    assert prepared.nodes["bbox"][-1].tolist() == [0.0, 10.0, 200.0, 100.0]
+    assert prepared.nodes["track_id"].tolist() == [NO_TRACK] * len(anchors) + [3]
+    np.testing.assert_allclose(prepared.features[-1, :4], [0.0, 0.1, 1.0, 1.0])
+    with pytest.raises(InvalidInput, match="outside"):
+        limits.prepare(Frame(200, 100, [Detection("ped", (0.0, 0.0, 205.0, 10.0))]))
+    with pytest.raises(InvalidInput, match="at most 8"):
+        limits.prepare(Frame(200, 100, [Detection("car", (0.0, 0.0, 5.0, 5.0))] * 9))
+
+
+def test_edge_blocks_equal_the_models_edge_list(runner: ModelRunner, limits: FrameLimits) -> None:
+    """The columnar blocks hold exactly the edges ``FrameEncoding.edges`` lists, per frame."""
+    x, mask = pad_features(features(limits, random_sequence(5, 3)))
+    encoding = runner.model.encode_frames(x, mask)
+    blocks = edge_blocks(encoding)
+    assert len(blocks) == 3 and all(b.dtype == EDGE_DTYPE for b in blocks)
+    for k, block in enumerate(blocks):
+        listed = encoding.edges(k)
+        assert [tuple(r[:3]) for r in block.tolist()] == [
+            (e.source, e.target, e.type) for e in listed
+        ]
+        for name in ("score", "sigma", "weight"):
+            np.testing.assert_allclose(block[name], [getattr(e, name) for e in listed], rtol=1e-6)
