@@ -13,6 +13,33 @@ from curve_core.features import FEATURE_DIM, Anchor, default_anchors
 
 GraphBuilder = Literal["curve", "dense", "rs2g", "rule"]
 GRAPH_BUILDERS: tuple[str, ...] = ("curve", "dense", "rs2g", "rule")
+TopKGroup = Literal["target", "source"]
+EdgeWeight = Literal["score_scaled", "normalised"]
+EdgeTyping = Literal["soft", "one", "argmax"]
+TauSelection = Literal["fixed", "validation"]
+GateInput = Literal["log_sigma", "sigma"]
+NodeVariance = Literal["unit", "learned"]
+CONFIG_VERSION = 2
+
+# What every field added in config version 2 meant in version 1 (curve-v1). A checkpoint whose
+# JSON has no ``config_version`` is version 1, and ``from_dict`` fills its missing fields from
+# here, so it rebuilds the model that wrote it (docs/model.md, "Configuration versions").
+LEGACY_V1: dict[str, Any] = {
+    "config_version": 1,
+    "graph_from_means": False,
+    "node_variance": "learned",
+    "topk_group": "source",
+    "edge_weight": "normalised",
+    "lambda_sparse": 0.0,
+    "tau_selection": "validation",
+    "edge_typing": "argmax",
+    "type_temperature": 1.0,
+    "prototype_init_std": 1.0,
+    "attention_scaled": False,
+    "gate_input": "sigma",
+    "logvar_bias_init": 0.0,
+    "kl_free_bits": 0.0,
+}
 
 
 @dataclass
@@ -25,6 +52,10 @@ class CurveConfig:
     distance/direction relations in image space. Every variant shares the node features, the
     RGCN, the pooling and the temporal head.
     """
+
+    # 2: the defaults below; 1: curve-v1's behaviour (see LEGACY_V1). Informational: the
+    # behaviour is set by the fields themselves, this records which set of defaults they came from.
+    config_version: int = CONFIG_VERSION
 
     # --- variant ---------------------------------------------------------------------------
     graph_builder: GraphBuilder = "curve"
@@ -42,17 +73,44 @@ class CurveConfig:
     node_latent_dim: int = 32  # dim of z_i
     encoder_hidden: int = 64  # hidden width of g (node) and h (relation) encoders
     num_relations: int = 12  # |R|, channels of mu_ij and relation types (RS2G uses 12)
+    # True: the graph (z_i, mu~_ij, scores, Top-K, types) comes from the posterior means in
+    # training as at inference (paper: s_ij = f_score(mu~_ij)); the variances act only through
+    # sigma_ij (gate, weights) and the KL. False (v1): z_i and z~_ij are sampled in training.
+    graph_from_means: bool = True
+    # "unit": q(z_i | f_i) = N(mu_i, I), so the node KL is 0.5 ||mu_i||^2; with the graph built
+    # from the means nothing samples z_i, and a learned node variance would get no gradient but
+    # the KL's, which holds it at the prior. "learned" (v1): a log-variance head g_sigma.
+    node_variance: NodeVariance = "unit"
+    logvar_bias_init: float = 0.0  # initial bias of both log-variance heads (0: unit variance)
 
     # --- intervention (App. B.3) -------------------------------------------------------------
     num_prototypes: int = 32  # K of the prototype dictionary C (paper App. C)
     gate_hidden: int = 16  # width of the two-layer gate phi
     attention_dim: int = 16  # width of W_q / W_k projections
+    prototype_init_std: float = 0.1  # std of C's N(0, std^2) init (v1: 1.0, swamped mu_ij)
+    attention_scaled: bool = True  # divide the W_q/W_k logits by sqrt(attention_dim)
+    gate_input: GateInput = "log_sigma"  # the gate reads log sigma_ij (v1: sigma_ij)
 
     # --- structure learning (App. B.4) -------------------------------------------------------
     score_hidden: int = 32  # width of f_score
-    top_k: int = 3  # per-node Top-K out-edges (SPEC: K = 3)
-    tau: float = 0.9  # global score threshold; re-chosen on validation and stored
+    top_k: int = 3  # Top-K budget per group (SPEC: K = 3)
+    # "target": each node keeps its K best incoming edges (its most relevant sources), so a
+    # node can lose every out-edge; "source" (v1): each node keeps its K best out-edges.
+    topk_group: TopKGroup = "target"
+    tau: float = 0.9  # global score threshold: edges with s_ij > tau are kept beyond Top-K
+    # "fixed": tau is a constant that the scores are trained against; "validation" (v1): tau is
+    # re-chosen on the validation split after training (experiments.choose_tau).
+    tau_selection: TauSelection = "fixed"
+    # "score_scaled": w_ij = s_ij * w^_ij with w^_ij the inverse-variance weights normalised
+    # over the target's kept incoming edges, so the loss sees the scale of s (and tau means
+    # something); "normalised" (v1): w_ij = s_ij / (sigma_ij + eps) normalised over the target.
+    edge_weight: EdgeWeight = "score_scaled"
     weight_eps: float = 1e-3  # epsilon of w_ij = 1 / (sigma_ij + eps)
+    # "one": a single relation type (measured best, docs/model.md); "soft": a kept edge's
+    # message is split over the types by softmax(mu~_ij / temperature) (types get gradient; the
+    # reported type is the argmax); "argmax" (v1): the argmax channel alone (no gradient).
+    edge_typing: EdgeTyping = "one"
+    type_temperature: float = 1.0  # temperature of the soft types
 
     # --- reasoning ---------------------------------------------------------------------------
     gcn_hidden: int = 64
@@ -72,6 +130,13 @@ class CurveConfig:
     lambda_unc: float = 1.0
     lambda_div: float = 1e-2
     lambda_kl: float = 1e-3
+    # L_sparse = mean s_ij over candidate pairs (our addition, not in the paper): with
+    # score-scaled messages it is what makes scores, and so tau, choose (v1: 0).
+    lambda_sparse: float = 1e-2
+    # Free bits: each latent dimension's batch-mean KL is floored at this many nats, so the KL
+    # term stops pulling a posterior to the prior below it (0: the plain KL). The reported KL
+    # (LossTerms.kl) is always the plain one.
+    kl_free_bits: float = 0.0
 
     def __post_init__(self) -> None:
         self.anchors = tuple(
@@ -108,6 +173,42 @@ class CurveConfig:
             raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
         if self.feature_dim != FEATURE_DIM:
             raise ValueError(f"feature_dim must be {FEATURE_DIM}, got {self.feature_dim}")
+        if self.config_version not in (1, CONFIG_VERSION):
+            raise ValueError(
+                f"config_version must be 1 or {CONFIG_VERSION}, got {self.config_version}"
+            )
+        choices = {
+            "topk_group": ("target", "source"),
+            "edge_weight": ("score_scaled", "normalised"),
+            "edge_typing": ("soft", "one", "argmax"),
+            "tau_selection": ("fixed", "validation"),
+            "gate_input": ("log_sigma", "sigma"),
+            "node_variance": ("unit", "learned"),
+        }
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        for name in ("type_temperature", "prototype_init_std"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("lambda_sparse", "kl_free_bits", "lambda_kl"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.lambda_sparse > 0 and self.edge_weight != "score_scaled":
+            raise ValueError(
+                "lambda_sparse needs edge_weight='score_scaled': with per-target normalised "
+                "weights the loss cannot see the scale of s_ij, so L_sparse only shrinks it"
+            )
+        if self.graph_from_means and self.node_variance == "learned":
+            raise ValueError(
+                "graph_from_means=True with node_variance='learned': nothing samples z_i, so the "
+                "node log-variance head would be trained by the KL alone (use 'unit')"
+            )
+        if self.tau_selection == "fixed" and self.edge_weight != "score_scaled":
+            raise ValueError(
+                "tau_selection='fixed' needs edge_weight='score_scaled' (otherwise nothing "
+                "trains the scores against tau)"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
@@ -116,8 +217,20 @@ class CurveConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> CurveConfig:
+        """Rebuild a config from JSON; a dict without ``config_version`` is a version-1 one.
+
+        Version 1 dicts (curve-v1's checkpoint) lack the fields added since; they get their
+        version-1 meaning from :data:`LEGACY_V1`, not today's defaults.
+        """
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"unknown CurveConfig fields: {unknown}")
+        if "config_version" not in data:
+            data = {**LEGACY_V1, **data}
         return cls(**data)
+
+    @classmethod
+    def legacy(cls, **overrides: Any) -> CurveConfig:
+        """curve-v1's configuration (version 1), with ``overrides``."""
+        return cls(**{**LEGACY_V1, **overrides})

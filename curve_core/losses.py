@@ -3,7 +3,9 @@
 .. math::
     L = L_{pred} + \\lambda_{unc} L_{unc} + \\lambda_{div} L_{div} + \\lambda_{KL} L_{KL}
 
-with :math:`\\lambda_{unc} = 1`, :math:`\\lambda_{div} = 10^{-2}`, :math:`\\lambda_{KL} = 10^{-3}`.
+with :math:`\\lambda_{unc} = 1`, :math:`\\lambda_{div} = 10^{-2}`, :math:`\\lambda_{KL} = 10^{-3}`;
+config version 2 adds :math:`\\lambda_{sparse} L_{sparse}`, the mean score over candidate pairs
+(``docs/model.md``), and optional free bits in :math:`L_{KL}`.
 """
 
 from __future__ import annotations
@@ -25,12 +27,14 @@ class LossTerms:
     pred: Tensor
     unc: Tensor
     div: Tensor
-    kl: Tensor
+    kl: Tensor  # the plain KL, also when free bits change what is optimised
+    sparse: Tensor  # L_sparse, mean s_ij over candidate pairs (0 when lambda_sparse = 0)
+    kl_mu: Tensor  # the means' part of the KL, 0.5 ||mu||^2 per posterior (monitoring only)
 
     def as_floats(self) -> dict[str, float]:
         return {
             name: float(getattr(self, name).detach())
-            for name in ("total", "pred", "unc", "div", "kl")
+            for name in ("total", "pred", "unc", "div", "kl", "sparse", "kl_mu")
         }
 
 
@@ -94,6 +98,18 @@ def prototype_diversity(C: Tensor) -> Tensor:
     unit = F.normalize(C, dim=-1)
     S = unit @ unit.T  # (K, K)
     return torch.linalg.matrix_norm(S - torch.eye(C.shape[0], device=C.device), ord="fro")
+
+
+def gaussian_kl_dims(mu: Tensor, logvar: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
+    """Per-dimension KL to N(0, 1) summed over ``mask``, ``(D,)``, and the posterior count.
+
+    The pieces of free bits (Kingma et al., 2016): the batch-mean KL of each latent dimension is
+    ``sums / count``; the objective floors each at lambda nats, :math:`\\sum_\\ell \\max(\\lambda,
+    \\overline{\\mathrm{KL}}_\\ell)`, so a dimension below the floor gets no pull to the prior.
+    """
+    kl = 0.5 * (mu.pow(2) + logvar.exp() - logvar - 1.0)  # (..., D)
+    weights = mask.to(kl.dtype).unsqueeze(-1)
+    return (kl * weights).reshape(-1, kl.shape[-1]).sum(dim=0), weights.sum()
 
 
 def gaussian_kl_sum(mu: Tensor, logvar: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:

@@ -133,9 +133,14 @@ def variant_config(name: str, base: CurveConfig | None = None) -> CurveConfig:
 
 
 def choose_tau(model: CurveModel, val: SequenceTensors, grid: Sequence[float] = TAU_GRID) -> float:
-    """Pick tau on the validation split: best AUC, ties to the sparser (larger) tau."""
-    if model.config.graph_builder != "curve" or not model.config.use_uncertainty:
-        return model.config.tau
+    """Pick tau on the validation split: best AUC, ties to the sparser (larger) tau.
+
+    Only under ``tau_selection="validation"`` (curve-v1); a fixed tau is the one the scores
+    were trained against (``docs/model.md``), and is returned unchanged.
+    """
+    c = model.config
+    if c.graph_builder != "curve" or not c.use_uncertainty or c.tau_selection == "fixed":
+        return c.tau
     best_tau, best_auc = model.config.tau, -math.inf
     for tau in grid:
         model.config.tau = tau

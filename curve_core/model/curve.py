@@ -23,6 +23,7 @@ from curve_core.config import CurveConfig
 from curve_core.losses import (
     LossTerms,
     aleatoric_cross_entropy,
+    gaussian_kl_dims,
     gaussian_kl_sum,
     prototype_diversity,
     uncertainty_calibration,
@@ -36,6 +37,7 @@ from curve_core.model.relation_encoder import VariationalRelationEncoder
 from curve_core.model.rgcn import RelationalGraphConv, incoming_matrix
 from curve_core.model.structure import (
     EdgeScorer,
+    edge_weights,
     mean_weights,
     normalise_incoming,
     pair_mask,
@@ -45,8 +47,9 @@ from curve_core.model.temporal import AleatoricHead, TemporalAttention, predicti
 
 
 def rgcn_relations(config: CurveConfig) -> int:
-    """Edge types the RGCN sees: one for the dense graph, the rule vocabulary, or |R|."""
-    if config.graph_builder == "dense":
+    """Edge types the RGCN sees: one (dense graph, one-type edges), the rule vocabulary, or |R|."""
+    learned = config.graph_builder in ("curve", "rs2g")
+    if config.graph_builder == "dense" or (learned and config.edge_typing == "one"):
         return 1
     if config.graph_builder == "rule":
         return NUM_RULE_RELATIONS
@@ -61,6 +64,8 @@ class _Graph:
     sigma: Tensor  # (F, N, N)
     rel_mu: Tensor | None = None  # (F, N, N, R)
     rel_logvar: Tensor | None = None  # (F, N, N, R)
+    alpha: Tensor | None = None  # (F, N, N), the gate
+    mu_tilde: Tensor | None = None  # (F, N, N, R), the rectified mean
 
 
 class CurveModel(nn.Module):
@@ -85,14 +90,25 @@ class CurveModel(nn.Module):
         # features themselves, as in RS2G (CURVE changes only topology and relation learning).
         self.node_encoder = (
             VariationalNodeEncoder(
-                c.feature_dim, c.encoder_hidden, c.node_latent_dim, c.variational
+                c.feature_dim,
+                c.encoder_hidden,
+                c.node_latent_dim,
+                c.variational,
+                c.logvar_bias_init,
+                learn_variance=c.node_variance == "learned",
             )
             if learned
             else None
         )
         self.relation_encoder = (
             VariationalRelationEncoder(
-                c.node_latent_dim, c.encoder_hidden, c.num_relations, c.variational
+                c.node_latent_dim,
+                c.encoder_hidden,
+                c.num_relations,
+                c.variational,
+                c.logvar_bias_init,
+                # Without the uncertainty path and without sampling nothing reads sigma_ij.
+                learn_variance=c.use_uncertainty or not c.graph_from_means,
             )
             if learned
             else None
@@ -100,11 +116,21 @@ class CurveModel(nn.Module):
         self.scorer = EdgeScorer(c.num_relations, c.score_hidden) if learned else None
         intervene = c.graph_builder == "curve" and c.use_intervention
         self.intervention = (
-            PrototypeIntervention(c.num_relations, c.num_prototypes, c.attention_dim)
+            PrototypeIntervention(
+                c.num_relations,
+                c.num_prototypes,
+                c.attention_dim,
+                c.prototype_init_std,
+                c.attention_scaled,
+            )
             if intervene
             else None
         )
-        self.gate = UncertaintyGate(c.gate_hidden) if intervene and c.use_uncertainty else None
+        self.gate = (
+            UncertaintyGate(c.gate_hidden, c.gate_input == "log_sigma")
+            if intervene and c.use_uncertainty
+            else None
+        )
         r = rgcn_relations(c)
         widths = [c.feature_dim] + [c.gcn_hidden] * c.gcn_layers
         # A ModuleList, so the convolutions are trained and saved (RS2G kept them in a list).
@@ -167,14 +193,51 @@ class CurveModel(nn.Module):
         unc = uncertainty_calibration(mu, logvar, target, c.unc_margin, c.unc_min)
         zero = mu.new_zeros(())
         div = prototype_diversity(self.intervention.C) if self.intervention is not None else zero
-        kl = zero
+        kl = kl_objective = kl_mu = sparse = zero
         if posteriors:
-            node = [gaussian_kl_sum(p.node_mu, p.node_logvar, p.node_mask) for p in posteriors]
-            rel = [gaussian_kl_sum(p.rel_mu, p.rel_logvar, p.pair_mask) for p in posteriors]
-            for terms in (node, rel):  # mean over all node (relation) posteriors of the batch
-                kl = kl + sum(s for s, _ in terms) / sum(c for _, c in terms).clamp_min(1.0)
-        total = pred + c.lambda_unc * unc + c.lambda_div * div + c.lambda_kl * kl
-        return LossTerms(total=total, pred=pred, unc=unc, div=div, kl=kl)
+            kl, kl_objective, kl_mu = self._kl(posteriors)
+            if c.lambda_sparse > 0:  # L_sparse: mean s_ij over the candidate pairs of the batch
+                scores = [(p.score * p.pair_mask).sum() for p in posteriors if p.score is not None]
+                count = sum(p.pair_mask.sum() for p in posteriors).clamp_min(1)
+                sparse = sum(scores) / count
+        total = pred + c.lambda_unc * unc + c.lambda_div * div + c.lambda_kl * kl_objective
+        if c.lambda_sparse > 0:
+            total = total + c.lambda_sparse * sparse
+        return LossTerms(
+            total=total, pred=pred, unc=unc, div=div, kl=kl, sparse=sparse, kl_mu=kl_mu
+        )
+
+    def _kl(self, posteriors: list[Posteriors]) -> tuple[Tensor, Tensor, Tensor]:
+        """L_KL (App. C.4) as reported, as optimised (free bits, if set), and its mean part.
+
+        Each of the node and the relation terms is a mean over the batch's posteriors of the KL
+        summed over latent dimensions; free bits floor each dimension's batch mean at
+        ``kl_free_bits`` nats before the sum. The mean part, 0.5 ||mu||^2 (for monitoring), is
+        what stays when the variances are ignored: it is 0 exactly when the means carry nothing.
+        """
+        fb = self.config.kl_free_bits
+        kl = objective = mean_part = posteriors[0].node_mu.new_zeros(())
+        groups = (
+            [(p.node_mu, p.node_logvar, p.node_mask) for p in posteriors],
+            [(p.rel_mu, p.rel_logvar, p.pair_mask) for p in posteriors],
+        )
+        for group in groups:  # mean over all node (relation) posteriors of the batch
+            with torch.no_grad():
+                parts = [gaussian_kl_sum(m, torch.zeros_like(m), mask) for m, _, mask in group]
+                mean_part = mean_part + sum(s for s, _ in parts) / sum(
+                    n for _, n in parts
+                ).clamp_min(1.0)
+            if fb > 0:
+                dims = [gaussian_kl_dims(mu, logvar, mask) for mu, logvar, mask in group]
+                count = sum(n for _, n in dims).clamp_min(1.0)
+                per_dim = sum(d for d, _ in dims) / count  # (D,)
+                kl = kl + per_dim.sum()
+                objective = objective + per_dim.clamp_min(fb).sum()
+            else:
+                terms = [gaussian_kl_sum(mu, logvar, mask) for mu, logvar, mask in group]
+                term = sum(s for s, _ in terms) / sum(n for _, n in terms).clamp_min(1.0)
+                kl, objective = kl + term, objective + term
+        return kl, objective, mean_part
 
     # ------------------------------------------------------------------ internals
     def _encode_bucketed(
@@ -222,7 +285,7 @@ class CurveModel(nn.Module):
         posteriors = None
         if node_mu is not None and node_logvar is not None and graph.rel_logvar is not None:
             posteriors = Posteriors(
-                node_mu, node_logvar, node_mask, graph.rel_mu, graph.rel_logvar, pairs
+                node_mu, node_logvar, node_mask, graph.rel_mu, graph.rel_logvar, pairs, graph.score
             )
         return encoding, posteriors
 
@@ -246,6 +309,7 @@ class CurveModel(nn.Module):
                 score=relations.any(dim=-1).to(x.dtype),
                 sigma=torch.zeros_like(pairs, dtype=x.dtype),
             )
+        sample = sample and not self.config.graph_from_means
         z = reparameterise(node_mu, node_logvar, sample)  # (F, N, D)
         if builder == "rs2g":
             return self._rs2g_graph(z, pairs)
@@ -265,30 +329,76 @@ class CurveModel(nn.Module):
         c = self.config
         mu_ij, logvar_ij = self.relation_encoder(z)  # (F, N, N, R)
         sigma_ij = relation_sigma(logvar_ij)  # (F, N, N)
-        mu_tilde = mu_ij
+        mu_tilde, alpha_ij = mu_ij, None
         if self.intervention is not None:
             # Without the uncertainty path the correction is applied ungated (alpha = 1).
             alpha_ij = self.gate(sigma_ij) if self.gate is not None else torch.ones_like(sigma_ij)
             mu_tilde, _ = self.intervention(mu_ij, alpha_ij)  # (F, N, N, R)
-        z_tilde = reparameterise(mu_tilde, logvar_ij, sample)  # rectified sample; mean at eval
+        # s_ij = f_score(mu~_ij) (App. B.4); curve-v1 scored the rectified sample in training.
+        z_tilde = reparameterise(mu_tilde, logvar_ij, sample)  # mean unless sampling
         s_ij = self.scorer(z_tilde)  # (F, N, N)
         if c.use_uncertainty:
-            keep = prune_topk_threshold(s_ij, pairs, c.top_k, c.tau)
-            raw = s_ij / (sigma_ij + c.weight_eps)  # w_ij ∝ 1 / (sigma_ij + eps), times score
-        else:
-            keep, raw = pairs, s_ij
-        graph = self._typed(mu_tilde, keep, normalise_incoming(raw, keep), s_ij, sigma_ij)
+            keep = prune_topk_threshold(s_ij, pairs, c.top_k, c.tau, c.topk_group)
+            weight = edge_weights(s_ij, sigma_ij, keep, c.edge_weight, c.weight_eps)
+        else:  # ablation: every pair, no inverse-variance weights
+            keep = pairs
+            weight = edge_weights(s_ij, None, keep, c.edge_weight)
+        graph = self._typed(mu_tilde, keep, weight, s_ij, sigma_ij)
         graph.rel_mu, graph.rel_logvar = mu_ij, logvar_ij
+        graph.alpha, graph.mu_tilde = alpha_ij, mu_tilde
         return graph
 
     def _typed(
         self, mu: Tensor, keep: Tensor, weight: Tensor, score: Tensor, sigma: Tensor
     ) -> _Graph:
-        """Type each kept edge by the argmax channel of its (rectified) mean (SPEC step 2)."""
+        """Type the kept edges from the (rectified) mean (SPEC step 2), per ``edge_typing``.
+
+        The reported type (``relations``) is the argmax channel; ``soft`` splits the message
+        over the types by :math:`\\mathrm{softmax}(\\tilde{\\mu}_{ij} / T)` so that the typing
+        gets gradient, ``one`` puts every edge on a single type, ``argmax`` (curve-v1) sends
+        the whole message on the argmax type.
+        """
+        c = self.config
+        if c.edge_typing == "one":
+            relations = keep.unsqueeze(-1)  # (F, N, N, 1)
+            return _Graph(relations, weight.unsqueeze(-1) * relations, score, sigma)
         channels = torch.arange(mu.shape[-1], device=mu.device)
         relations = (mu.argmax(dim=-1, keepdim=True) == channels) & keep.unsqueeze(-1)  # (F,N,N,R)
+        if c.edge_typing == "soft":
+            soft = torch.softmax(mu / c.type_temperature, dim=-1)  # (F, N, N, R)
+            return _Graph(relations, (weight * keep).unsqueeze(-1) * soft, score, sigma)
         return _Graph(relations, weight.unsqueeze(-1) * relations, score, sigma)
+
+    @torch.no_grad()
+    def relation_diagnostics(self, x: Tensor, node_mask: Tensor) -> dict[str, Tensor]:
+        """CURVE's per-pair relation quantities in eval mode, over real ordered pairs.
+
+        Returns flat ``(P,)`` tensors: ``sigma`` (sigma_ij), ``alpha`` (the gate; 0 without
+        the intervention), ``correction`` (||alpha_ij z_s||), ``mu_norm`` (||mu_ij||) and
+        ``score`` (s_ij). Shapes: ``x (F, N, 15)``, ``node_mask (F, N)``.
+        """
+        if self.config.graph_builder != "curve":
+            raise ValueError("relation_diagnostics needs graph_builder='curve'")
+        was_training = self.training
+        self.eval()
+        pairs = pair_mask(node_mask)  # (F, N, N)
+        node_mu, node_logvar = self.node_encoder(x)  # (F, N, D)
+        graph = self._build_graph(x, node_mu, node_logvar, node_mask, pairs, False)
+        self.train(was_training)
+        alpha = graph.alpha if graph.alpha is not None else torch.zeros_like(graph.sigma)
+        correction = (graph.mu_tilde - graph.rel_mu).norm(dim=-1)  # (F, N, N)
+        return {
+            "sigma": graph.sigma[pairs],
+            "alpha": alpha[pairs],
+            "correction": correction[pairs],
+            "mu_norm": graph.rel_mu.norm(dim=-1)[pairs],
+            "score": graph.score[pairs],
+        }
 
     def extra_repr(self) -> str:
         c = self.config
-        return f"graph_builder={c.graph_builder!r}, top_k={c.top_k}, tau={c.tau}"
+        return (
+            f"graph_builder={c.graph_builder!r}, config_version={c.config_version}, "
+            f"top_k={c.top_k} per {c.topk_group}, tau={c.tau} ({c.tau_selection}), "
+            f"edge_typing={c.edge_typing!r}, graph_from_means={c.graph_from_means}"
+        )

@@ -28,14 +28,27 @@ class VariationalNodeEncoder(nn.Module):
         variational (bool, optional): emit a log-variance head; a deterministic encoder
             (baselines) returns ``logvar=None`` (default: ``True``). At inference
             :math:`z_i = \\mu_i` and only the KL term needs the variance, so eval mode skips it.
+        logvar_bias (float, optional): initial bias of the log-variance head (default: ``0``,
+            unit variance).
+        learn_variance (bool, optional): a learned log-variance head; ``False`` fixes the
+            posterior's variance at 1 (``logvar = 0``) (default: ``True``).
 
     Shapes:
         - input: features ``(F, N, in_dim)``
         - output: ``mu (F, N, latent)``, ``logvar (F, N, latent)`` (training) or ``None``
     """
 
-    def __init__(self, in_dim: int, hidden: int, latent: int, variational: bool = True) -> None:
+    def __init__(
+        self,
+        in_dim: int,
+        hidden: int,
+        latent: int,
+        variational: bool = True,
+        logvar_bias: float = 0.0,
+        learn_variance: bool = True,
+    ) -> None:
         super().__init__()
+        self.logvar_bias, self.learn_variance = logvar_bias, learn_variance
         self.in_dim, self.hidden, self.latent, self.variational = (
             in_dim,
             hidden,
@@ -44,24 +57,28 @@ class VariationalNodeEncoder(nn.Module):
         )
         self.trunk = nn.Sequential(nn.Linear(in_dim, hidden), nn.ReLU())
         self.mu = nn.Linear(hidden, latent)
-        self.logvar = nn.Linear(hidden, latent) if variational else None
+        self.logvar = nn.Linear(hidden, latent) if variational and learn_variance else None
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
         self.trunk[0].reset_parameters()
         self.mu.reset_parameters()
         if self.logvar is not None:
-            # Start near unit variance so the KL term and 1/sigma weights begin well scaled.
+            # Start at one variance for every input (unit variance at the default bias).
             nn.init.zeros_(self.logvar.weight)
-            nn.init.zeros_(self.logvar.bias)
+            nn.init.constant_(self.logvar.bias, self.logvar_bias)
 
     def forward(self, f: Tensor) -> tuple[Tensor, Tensor | None]:
         h = self.trunk(f)
-        logvar = self.logvar(h) if self.logvar is not None and self.training else None
-        return self.mu(h), logvar
+        mu = self.mu(h)
+        if not (self.variational and self.training):
+            return mu, None
+        logvar = self.logvar(h) if self.logvar is not None else torch.zeros_like(mu)
+        return mu, logvar
 
     def __repr__(self) -> str:
         return (
             f"{self.__class__.__name__}({self.in_dim}, hidden={self.hidden}, "
-            f"latent={self.latent}, variational={self.variational})"
+            f"latent={self.latent}, variational={self.variational}, "
+            f"learn_variance={self.learn_variance})"
         )

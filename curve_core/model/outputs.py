@@ -28,7 +28,8 @@ class FrameEncoding:
         embedding: graph embedding :math:`g_t`, ``(F, D)``.
         relations: kept typed edges, boolean ``(F, N, N, R)``; ``[f, i, j, r]`` is an edge of
             type ``r`` from ``i`` to ``j``.
-        weight: message weight of each typed edge, ``(F, N, N, R)``, zero where absent.
+        weight: message weight per type, ``(F, N, N, R)``, zero off kept edges; with soft types
+            a kept edge's message is spread over every type, otherwise it sits on its type.
         score: relation confidence :math:`s_{ij}`, ``(F, N, N)`` (1 for rule/dense graphs).
         sigma: relation uncertainty :math:`\\sigma_{ij}`, ``(F, N, N)`` (0 where not modelled).
         pooled: nodes kept by SAGPool, boolean ``(F, N)``.
@@ -52,14 +53,18 @@ class FrameEncoding:
         return self.node_mask.sum(dim=-1)
 
     def edges(self, frame: int) -> list[Edge]:
-        """The kept edges of one frame as plain Python values, ordered by (source, target, type)."""
+        """The kept edges of one frame as plain Python values, ordered by (source, target, type).
+
+        ``Edge.weight`` is the edge's whole message weight (summed over types), ``Edge.type``
+        its reported (argmax) type.
+        """
         idx = self.relations[frame].nonzero().tolist()  # (E, 3)
         if not idx:
             return []
-        src, dst, typ = (torch.tensor(col) for col in zip(*idx, strict=True))
+        src, dst, _ = (torch.tensor(col) for col in zip(*idx, strict=True))
         score = self.score[frame, src, dst].tolist()
         sigma = self.sigma[frame, src, dst].tolist()
-        weight = self.weight[frame, src, dst, typ].tolist()
+        weight = self.weight[frame, src, dst].sum(dim=-1).tolist()  # (E,)
         return [
             Edge(int(i), int(j), int(r), s, u, w)
             for (i, j, r), s, u, w in zip(idx, score, sigma, weight, strict=True)
@@ -112,7 +117,8 @@ class Posteriors:
     """Variational posteriors of one forward pass, for the KL term (``None`` if deterministic).
 
     ``node_mu``/``node_logvar`` are ``(F, N, D)`` with ``node_mask (F, N)``;
-    ``rel_mu``/``rel_logvar`` are ``(F, N, N, R)`` with ``pair_mask (F, N, N)``.
+    ``rel_mu``/``rel_logvar`` are ``(F, N, N, R)`` with ``pair_mask (F, N, N)``; ``score`` is
+    :math:`s_{ij}` ``(F, N, N)``.
     """
 
     node_mu: Tensor
@@ -121,6 +127,7 @@ class Posteriors:
     rel_mu: Tensor
     rel_logvar: Tensor
     pair_mask: Tensor
+    score: Tensor | None = None  # s_ij (F, N, N), for L_sparse
 
 
 @dataclass

@@ -7,6 +7,7 @@ import torch
 from curve_core.losses import (
     aleatoric_cross_entropy,
     gaussian_kl,
+    gaussian_kl_dims,
     prototype_diversity,
     uncertainty_calibration,
 )
@@ -79,9 +80,49 @@ def test_total_loss_uses_the_papers_weights(make_config) -> None:
     _, loss = model(
         x, torch.ones(4, 3, 6).bool(), torch.ones(4, 3).bool(), torch.tensor([0, 1, 0, 1])
     )
+    assert config.lambda_sparse == 1e-2  # ours, config version 2 (docs/model.md)
+    expected = loss.pred + loss.unc + 1e-2 * loss.div + 1e-3 * loss.kl + 1e-2 * loss.sparse
+    torch.testing.assert_close(loss.total, expected)
+    assert float(loss.kl) > 0 and float(loss.div) > 0 and 0 < float(loss.sparse) < 1
+    assert 0 < float(loss.kl_mu) <= float(loss.kl) + 1e-6
+
+
+def test_curve_v1_loss_has_no_sparsity_term(make_config) -> None:
+    from curve_core.config import LEGACY_V1
+
+    model = CurveModel(make_config(**LEGACY_V1)).train()
+    x = torch.rand(4, 3, 6, 15)
+    _, loss = model(
+        x, torch.ones(4, 3, 6).bool(), torch.ones(4, 3).bool(), torch.tensor([0, 1, 0, 1])
+    )
     expected = loss.pred + loss.unc + 1e-2 * loss.div + 1e-3 * loss.kl
     torch.testing.assert_close(loss.total, expected)
-    assert float(loss.kl) > 0 and float(loss.div) > 0
+    assert float(loss.sparse) == 0.0
+
+
+def test_gaussian_kl_dims_hand_computed() -> None:
+    mu = torch.tensor([[1.0, 0.0], [2.0, 0.0], [9.0, 9.0]])
+    logvar = torch.zeros(3, 2)
+    sums, count = gaussian_kl_dims(mu, logvar, torch.tensor([True, True, False]))
+    torch.testing.assert_close(sums, torch.tensor([0.5 * (1 + 4), 0.0]))
+    assert float(count) == 2.0
+
+
+def test_free_bits_floor_each_dimension_and_report_the_plain_kl(make_config) -> None:
+    plain = CurveModel(make_config()).train()
+    floored = CurveModel(make_config(kl_free_bits=10.0)).train()
+    floored.load_state_dict(plain.state_dict())
+    x, masks = torch.rand(2, 3, 6, 15), (torch.ones(2, 3, 6).bool(), torch.ones(2, 3).bool())
+    target = torch.tensor([0, 1])
+    torch.manual_seed(3)
+    _, a = plain(x, *masks, target)
+    torch.manual_seed(3)
+    _, b = floored(x, *masks, target)
+    torch.testing.assert_close(a.kl, b.kl)  # the reported KL is the plain one
+    # every dimension sits below the 10-nat floor: the objective's KL is the floor
+    dims = make_config().node_latent_dim + make_config().num_relations
+    floor_total = b.pred + b.unc + 1e-2 * b.div + 1e-3 * 10.0 * dims + 1e-2 * b.sparse
+    torch.testing.assert_close(b.total, floor_total)
 
 
 def test_class_weights_weight_the_cross_entropy_per_class() -> None:

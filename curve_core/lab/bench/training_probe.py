@@ -1,15 +1,27 @@
 """Per-epoch diagnostics of one training run on the paper protocol (prints a table).
 
-    curve bench training-probe [--variant curve] [--what-if none] [--epochs 20] [--seed 0]
+    python -m curve_core.lab.bench.training_probe [--variant curve] [--config 2] [--what-if none]
+        [--set FIELD=VALUE ...] [--epochs 20] [--seed 0] [--threads 1]
 
-Each row is one epoch: the mean training L_pred and KL, then on the validation split in eval
-mode (what model selection sees): AUC, the mean collision probability, Avg Deg, and the share
-of a frame's kept edges that carry the frame's most common relation type; last, that share on
-the graphs training samples from the same frames. The probe leaves the random state as it
-found it, so with ``--what-if none`` the run is the same as
+Each row is one epoch: the mean training L_pred and KL (the plain KL, also under free bits)
+and KL_mu, the means' part of the KL (0.5 ||mu||^2 per posterior: 0 exactly when the means
+carry nothing, whatever the variances do), then on the validation split in eval mode (what
+model selection sees): AUC, the mean collision probability, Avg Deg, the Jaccard overlap of the
+kept edges in training mode with those in eval mode (same frames; the training-mode graph drawn
+with the RNG saved and restored), the entropy of the kept edges' reported types (bits; log2 12
+= 3.58 is uniform over 12 types), the share of a frame's kept edges on its most common type,
+the mean number of out-edges a light/sign node keeps and the share of light/sign nodes that
+keep none, and the mean ± std over real pairs of sigma_ij and of the gate alpha_ij. A summary
+follows: the first epoch after 5 whose KL passes 0.3, the epochs after 5 with validation AUC
+< 0.5, and, for the epoch model selection keeps, sigma_ij, alpha_ij, ||alpha_ij z_s|| and
+||mu_ij|| on source (validation) against shifted frames. The probe leaves the random state
+as it found it, so with ``--config 1 --what-if none`` the run is the same as curve-v1's
 ``curve evaluate --protocol paper --variants V --seeds S`` up to that epoch.
 
-``--what-if`` trains a changed model, to test explanations of CURVE's early volatility
+``--config 1`` is curve-v1's configuration, ``--config 2`` today's defaults; ``--set`` changes
+single fields on top (``--set edge_typing=one --set kl_free_bits=0.05``).
+
+``--what-if`` trains a changed model, to test explanations of curve-v1's early volatility
 (``docs/model.md``, "Known training behaviour"). These are diagnostics, not variants:
 
 - ``one-type``: every kept edge gets relation type 0.
@@ -24,13 +36,16 @@ found it, so with ``--what-if none`` the run is the same as
 from __future__ import annotations
 
 import argparse
+import math
 import time
-from dataclasses import replace
+from dataclasses import fields, replace
+from typing import Any
 
 import torch
 from torch import Tensor
 
 from curve_core.config import CurveConfig
+from curve_core.features import CATEGORY_INDEX
 from curve_core.lab.dataset import SequenceTensors
 from curve_core.lab.experiments import VARIANTS, ProtocolSizes, build_benchmark, variant_config
 from curve_core.lab.train import EvalOutputs, TrainConfig, fit
@@ -77,8 +92,36 @@ class NoSampling(CurveModel):
         return super()._build_graph(x, node_mu, node_logvar, node_mask, pairs, False)
 
 
-def build_model(variant: str, what_if: str) -> CurveModel:
-    config = variant_config(variant)
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """``["edge_typing=one", "tau=1.0"]`` -> typed CurveConfig overrides."""
+    types = {f.name: f.type for f in fields(CurveConfig)}
+    out: dict[str, Any] = {}
+    for item in items:
+        name, _, value = item.partition("=")
+        if name not in types:
+            raise SystemExit(f"--set: unknown CurveConfig field {name!r}")
+        kind = str(types[name])
+        if kind == "bool":
+            out[name] = value.lower() in ("1", "true", "yes")
+        elif kind == "int":
+            out[name] = int(value)
+        elif kind == "float":
+            out[name] = float(value)
+        else:
+            out[name] = value
+    return out
+
+
+def build_model(
+    variant: str,
+    what_if: str,
+    config_version: int = 2,
+    overrides: dict[str, Any] | None = None,
+) -> CurveModel:
+    base = CurveConfig.legacy() if config_version == 1 else CurveConfig()
+    config = replace(variant_config(variant, base), **(overrides or {}))
+    if what_if in ("one-type", "soft-type", "straight-through"):
+        config = replace(config, edge_typing="argmax")  # these replace the argmax typing
     if what_if == "no-kl":
         config = replace(config, lambda_kl=0.0)
     cls = {
@@ -95,31 +138,77 @@ def build_model(variant: str, what_if: str) -> CurveModel:
     return model
 
 
-@torch.inference_mode()
-def modal_type_share(model: CurveModel, data: SequenceTensors, sampled: bool) -> float:
-    """Mean over frames of (edges of the frame's most common type) / (kept edges).
+def _kept(model: CurveModel, x: Tensor, node_mask: Tensor) -> tuple[Tensor, Tensor]:
+    """Kept edges ``(F, N, N)`` and their reported types' counts ``(F, R)``."""
+    frames = model.encode_frames(x, node_mask)
+    return frames.relations.any(dim=-1), frames.relations.sum(dim=(1, 2)).double()
 
-    ``sampled``: the graphs training sees (reparameterised posteriors), drawn with the RNG
-    state saved and restored, so that reading them leaves the run unchanged.
+
+@torch.inference_mode()
+def graph_health(model: CurveModel, data: SequenceTensors) -> dict[str, float]:
+    """Train-vs-eval kept-edge Jaccard, type usage and light/sign out-degree (see the header).
+
+    The training-mode graphs are drawn with the RNG state saved and restored, so that reading
+    them leaves the run unchanged.
     """
-    model.train(sampled)
     rng = torch.get_rng_state()
-    shares = []
+    inter = union = 0
+    per_type, shares, clutter_deg = [], [], []
     for batch in data.batches(128):
-        frames = model.encode_frames(batch.x[batch.frame_mask], batch.node_mask[batch.frame_mask])
-        per_type = frames.relations.sum(dim=(1, 2)).double()  # (F, R)
-        edges = per_type.sum(dim=1)
-        has = edges > 0
-        shares.append(per_type.max(dim=1).values[has] / edges[has])
+        x, mask = batch.x[batch.frame_mask], batch.node_mask[batch.frame_mask]  # (F, N, 15)
+        model.eval()
+        kept, types = _kept(model, x, mask)
+        model.train()
+        kept_train, _ = _kept(model, x, mask)
+        inter += int((kept & kept_train).sum())
+        union += int((kept | kept_train).sum())
+        per_type.append(types.sum(dim=0))
+        edges = types.sum(dim=1)
+        shares.append(types.max(dim=1).values[edges > 0] / edges[edges > 0])
+        clutter = (x[..., 6 + CATEGORY_INDEX["light"]] > 0.5) | (
+            x[..., 6 + CATEGORY_INDEX["sign"]] > 0.5
+        )
+        clutter_deg.append(kept.sum(dim=-1)[clutter & mask].double())  # out-degree per node
     torch.set_rng_state(rng)
     model.train()
-    return float(torch.cat(shares).mean()) if shares else float("nan")
+    counts = torch.stack(per_type).sum(dim=0)  # (R,)
+    p = counts[counts > 0] / counts.sum().clamp_min(1)
+    degree = torch.cat(clutter_deg)
+    return {
+        "jaccard": inter / union if union else float("nan"),
+        "type_entropy": float(-(p * p.log2()).sum()) if len(p) else float("nan"),
+        "modal_share": float(torch.cat(shares).mean()) if shares else float("nan"),
+        "clutter_out_degree": float(degree.mean()) if len(degree) else float("nan"),
+        "clutter_silenced": float((degree == 0).double().mean()) if len(degree) else float("nan"),
+    }
+
+
+@torch.inference_mode()
+def relation_spread(model: CurveModel, data: SequenceTensors) -> dict[str, float]:
+    """Mean and std over real pairs of sigma_ij and alpha_ij, and the mean norms of the
+    correction ||alpha_ij z_s|| and of mu_ij (eval mode)."""
+    parts: dict[str, list[Tensor]] = {}
+    for batch in data.batches(128):
+        x, mask = batch.x[batch.frame_mask], batch.node_mask[batch.frame_mask]
+        for k, v in model.relation_diagnostics(x, mask).items():
+            parts.setdefault(k, []).append(v.double())
+    v = {k: torch.cat(p) for k, p in parts.items()}
+    return {
+        "sigma_mean": float(v["sigma"].mean()),
+        "sigma_std": float(v["sigma"].std()),
+        "alpha_mean": float(v["alpha"].mean()),
+        "alpha_std": float(v["alpha"].std()),
+        "correction": float(v["correction"].mean()),
+        "mu_norm": float(v["mu_norm"].mean()),
+    }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variant", default="curve", choices=list(VARIANTS))
+    parser.add_argument("--config", type=int, default=2, choices=(1, 2))
     parser.add_argument("--what-if", default="none", choices=WHAT_IFS)
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
     parser.add_argument("--epochs", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
@@ -127,28 +216,68 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     bench = build_benchmark("paper", CurveConfig(), ProtocolSizes())
     torch.manual_seed(args.seed)  # as the pipeline does before building each run's model
-    model = build_model(args.variant, args.what_if)
-    print(f"# {args.variant}, what-if {args.what_if}, seed {args.seed}, paper protocol")
+    model = build_model(args.variant, args.what_if, args.config, parse_overrides(args.set))
+    curve = model.config.graph_builder == "curve"
+    sets = " ".join(f"--set {s}" for s in args.set)
     print(
-        "| epoch | L_pred | KL | val AUC | val mean p | Avg Deg | modal type share "
-        "| modal type share, sampled |"
+        f"# {args.variant}, config {args.config} {sets}, what-if {args.what_if}, "
+        f"seed {args.seed}, paper protocol"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print(
+        "| epoch | L_pred | KL | KL_mu | val AUC | val mean p | Avg Deg | Jaccard | type H "
+        "| modal share | light/sign out-deg | silenced | sigma_ij | alpha_ij |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    rows: list[dict[str, float]] = []
 
     def row(m: CurveModel, r: dict[str, float], val: EvalOutputs) -> None:
         metrics = val.metrics()
-        share, sampled = (modal_type_share(m, bench.val, s) for s in (False, True))
+        h = graph_health(m, bench.val)
+        spread = relation_spread(m, bench.val) if curve else {}
+        rows.append({**r, **h})
+        sig = f"{spread['sigma_mean']:.2f} ± {spread['sigma_std']:.2f}" if spread else "-"
+        alp = f"{spread['alpha_mean']:.2f} ± {spread['alpha_std']:.2f}" if spread else "-"
         print(
-            f"| {r['epoch']:.0f} | {r['pred']:.4f} | {r['kl']:.3f} | {r['val_auc']:.4f} "
-            f"| {val.probability.mean():.3f} | {metrics['avg_degree']:.2f} | {share:.2f} "
-            f"| {sampled:.2f} |",
+            f"| {r['epoch']:.0f} | {r['pred']:.4f} | {r['kl']:.3f} | {r['kl_mu']:.3f} "
+            f"| {r['val_auc']:.4f} "
+            f"| {val.probability.mean():.3f} | {metrics['avg_degree']:.2f} | {h['jaccard']:.2f} "
+            f"| {h['type_entropy']:.2f} | {h['modal_share']:.2f} "
+            f"| {h['clutter_out_degree']:.2f} | {h['clutter_silenced']:.2f} | {sig} | {alp} |",
             flush=True,
         )
 
     start = time.monotonic()
     config = TrainConfig(epochs=args.epochs, patience=args.epochs, seed=args.seed)
-    fit(model, bench.train, bench.val, config, progress=lambda _: None, on_epoch=row)
-    print(f"# {time.monotonic() - start:.0f} s")
+    result = fit(model, bench.train, bench.val, config, progress=lambda _: None, on_epoch=row)
+    seconds = time.monotonic() - start
+    print(summary(rows))
+    if curve:  # fit hands back the selected weights
+        print(
+            f"\nSelected epoch {result.best_epoch} (validation AUC {result.best_val_auc:.4f}):\n"
+            "\n| frames | sigma_ij | alpha_ij | ‖alpha z_s‖ | ‖mu_ij‖ |\n|---|---|---|---|---|"
+        )
+        for name, data in (("source (val)", bench.val), ("shifted", bench.shifted)):
+            v = relation_spread(model, data)
+            print(
+                f"| {name} | {v['sigma_mean']:.3f} ± {v['sigma_std']:.3f} "
+                f"| {v['alpha_mean']:.3f} ± {v['alpha_std']:.3f} | {v['correction']:.3f} "
+                f"| {v['mu_norm']:.3f} |"
+            )
+    print(f"# {seconds:.0f} s")
+
+
+def summary(rows: list[dict[str, float]]) -> str:
+    """One line: KL passing 0.3, epochs after 5 with val AUC < 0.5, late AUC range, Jaccard."""
+    first = next((r["epoch"] for r in rows if r["epoch"] > 5 and r["kl"] >= 0.3), None)
+    low = [int(r["epoch"]) for r in rows if r["epoch"] > 5 and r["val_auc"] < 0.5]
+    late = [r["val_auc"] for r in rows if r["epoch"] >= 13] or [math.nan]
+    jac = [r["jaccard"] for r in rows if r["epoch"] > 5] or [math.nan]
+    return (
+        f"\n# KL >= 0.3 first after epoch 5 at {first if first is not None else '-'}; "
+        f"epochs > 5 with val AUC < 0.5: {len(low)} {low if low else ''}; "
+        f"val AUC epochs 13+: {min(late):.3f}-{max(late):.3f}; "
+        f"Jaccard epochs 6+: {min(jac):.2f}-{max(jac):.2f}"
+    )
 
 
 if __name__ == "__main__":

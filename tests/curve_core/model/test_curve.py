@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from curve_core.config import CurveConfig
+from curve_core.config import LEGACY_V1, CurveConfig
 from curve_core.model.curve import CurveModel
 from curve_core.model.outputs import Edge
 
@@ -120,17 +120,33 @@ def test_inference_is_deterministic_and_training_samples(make_config) -> None:
     assert not torch.equal(c.embedding, d.embedding)
 
 
-@pytest.mark.parametrize("overrides", VARIANTS, ids=IDS)
+LEGACY = {k: v for k, v in LEGACY_V1.items()}  # curve-v1's behaviour
+TYPINGS = [{"edge_typing": t} for t in ("soft", "one", "argmax")]
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [*VARIANTS, *({**LEGACY, **v} for v in VARIANTS), *TYPINGS, {"kl_free_bits": 0.05}],
+    ids=[*IDS, *(f"v1-{i}" for i in IDS), "soft", "one", "argmax", "free-bits"],
+)
 def test_every_trainable_parameter_gets_gradient(make_config, overrides: dict) -> None:
-    """The guard against RS2G's bugs: untrained convolutions and a gradient-free edge encoder."""
+    """The guard against RS2G's bugs: untrained convolutions and a gradient-free edge encoder.
+
+    Checked on a second step: at initialisation every sigma_ij is exactly 1 (zero-initialised
+    log-variance head), so the log-sigma gate's input weights see log 1 = 0 on the first step.
+    """
     model = CurveModel(make_config(**overrides)).train()
     b, t, n = 8, 3, 9
-    x = random_frames(b * t, n).reshape(b, t, n, 15)
     node_mask = torch.ones(b, t, n, dtype=torch.bool)
     node_mask[::2, :, 6:] = False
     target = torch.tensor([0, 1] * 4)
-    _, loss = model(x, node_mask, torch.ones(b, t, dtype=torch.bool), target)
-    loss.total.backward()
+    optimiser = torch.optim.Adam(model.parameters(), lr=1e-2)
+    for _ in range(2):
+        x = random_frames(b * t, n).reshape(b, t, n, 15)
+        optimiser.zero_grad()
+        _, loss = model(x, node_mask, torch.ones(b, t, dtype=torch.bool), target)
+        loss.total.backward()
+        optimiser.step()
     silent = [
         name
         for name, p in model.named_parameters()
@@ -140,7 +156,9 @@ def test_every_trainable_parameter_gets_gradient(make_config, overrides: dict) -
     assert any(k.startswith("convs.1.") for k in model.state_dict())  # convs are saved
 
 
-def test_outputs_are_typed_and_consistent(tiny_model: CurveModel) -> None:
+@pytest.mark.parametrize("version", [2, 1])
+def test_outputs_are_typed_and_consistent(make_config, version: int) -> None:
+    tiny_model = model_for(make_config, {} if version == 2 else LEGACY)
     x, mask = random_frames(3, 7), torch.ones(3, 7, dtype=torch.bool)
     enc = tiny_model.encode_frames(x, mask)
     assert enc.embedding.shape == (3, tiny_model.embedding_dim)
@@ -150,19 +168,70 @@ def test_outputs_are_typed_and_consistent(tiny_model: CurveModel) -> None:
         assert 0 < e.score < 1 and e.sigma > 0 and 0 < e.weight <= 1
     incoming = enc.weight[1].sum(dim=(0, 2))  # per target
     has_in = enc.relations[1].any(dim=(0, 2))
-    torch.testing.assert_close(incoming[has_in], torch.ones(int(has_in.sum())))
+    if version == 1:  # normalised: every receiving node's weights sum to 1
+        torch.testing.assert_close(incoming[has_in], torch.ones(int(has_in.sum())))
+    else:  # score-scaled: a convex combination of the kept scores, so below the best one
+        kept = enc.relations[1].any(dim=-1)
+        best = torch.where(kept, enc.score[1], 0.0).max(dim=0).values  # (N,) per target
+        assert (incoming[has_in] <= best[has_in] + 1e-6).all()
+        assert (incoming[has_in] > 0).all()
     assert torch.equal(enc.pooled.sum(-1), torch.full((3,), 4))  # ceil(0.5 * 7)
     pred = tiny_model.temporal(torch.randn(2, 5, tiny_model.embedding_dim), torch.ones(2, 5).bool())
     assert ((pred.probability >= 0) & (pred.probability <= 1)).all()
     assert (pred.uncertainty > 0).all() and pred.logits_mu.shape == (2, 2)
 
 
-def test_curve_keeps_topk_per_node_and_all_pairs_when_k_is_large(make_config) -> None:
+@pytest.mark.parametrize(("group", "dim"), [("target", 0), ("source", 1)])
+def test_curve_keeps_topk_per_group_and_all_pairs_when_k_is_large(
+    make_config, group: str, dim: int
+) -> None:
     x, mask = random_frames(1, 8), torch.ones(1, 8, dtype=torch.bool)
-    sparse = model_for(make_config, {"top_k": 2, "tau": 1.0}).encode_frames(x, mask)
-    assert torch.equal(sparse.relations[0].any(-1).sum(-1), torch.full((8,), 2))
-    dense = model_for(make_config, {"top_k": 7}).encode_frames(x, mask)
+    sparse = model_for(make_config, {"top_k": 2, "tau": 1.0, "topk_group": group})
+    kept = sparse.encode_frames(x, mask).relations[0].any(-1)  # (N, N)
+    assert torch.equal(kept.sum(dim), torch.full((8,), 2))  # in-degree (target) / out-degree
+    dense = model_for(make_config, {"top_k": 7, "topk_group": group}).encode_frames(x, mask)
     assert int(dense.num_edges()[0]) == 8 * 7
+
+
+@pytest.mark.parametrize("overrides", [{}, {"edge_typing": "one"}, {"use_intervention": False}])
+def test_scores_and_kept_edges_are_identical_in_train_and_eval_mode(
+    make_config, overrides: dict
+) -> None:
+    """Config v2 builds the graph from the posterior means in training too (no dropout here)."""
+    model = CurveModel(make_config(dropout=0.0, **overrides))
+    x, mask = random_frames(4, 9), torch.ones(4, 9, dtype=torch.bool)
+    mask[1, 6:] = False
+    train = model.train().encode_frames(x, mask)
+    evaluation = model.eval().encode_frames(x, mask)
+    assert torch.equal(train.score, evaluation.score)
+    assert torch.equal(train.relations, evaluation.relations)
+    assert torch.equal(train.weight, evaluation.weight)
+    torch.testing.assert_close(train.embedding, evaluation.embedding)
+
+
+def test_curve_v1_scored_sampled_relations_in_training(make_config) -> None:
+    """The behaviour config v1 keeps for old checkpoints: the training graph is a sample."""
+    model = CurveModel(make_config(dropout=0.0, **LEGACY))
+    x, mask = random_frames(4, 9), torch.ones(4, 9, dtype=torch.bool)
+    train = model.train().encode_frames(x, mask)
+    evaluation = model.eval().encode_frames(x, mask)
+    assert not torch.equal(train.score, evaluation.score)
+
+
+def test_soft_types_spread_the_message_and_report_the_argmax(make_config) -> None:
+    soft = model_for(make_config, {"edge_typing": "soft", "type_temperature": 0.5})
+    hard = model_for(make_config, {"edge_typing": "argmax"})
+    hard.load_state_dict(soft.state_dict())
+    x, mask = random_frames(2, 7), torch.ones(2, 7, dtype=torch.bool)
+    a, b = soft.encode_frames(x, mask), hard.encode_frames(x, mask)
+    assert torch.equal(a.relations, b.relations)  # same kept edges, same reported types
+    kept = a.relations.any(-1)
+    assert ((a.weight > 0).sum(-1)[kept] == soft.config.num_relations).all()
+    torch.testing.assert_close(a.weight.sum(-1), b.weight.sum(-1))  # same total per edge
+    assert [e.weight for e in a.edges(0)] == pytest.approx([e.weight for e in b.edges(0)])
+    one = model_for(make_config, {"edge_typing": "one"})
+    assert one.convs[0].num_relations == 1
+    assert one.encode_frames(x, mask).relations.shape[-1] == 1
 
 
 def test_ablations_and_baselines_have_their_structure(make_config) -> None:

@@ -2,6 +2,7 @@ import pytest
 import torch
 
 from curve_core.model.structure import (
+    edge_weights,
     mean_weights,
     normalise_incoming,
     pair_mask,
@@ -45,20 +46,73 @@ def test_self_scores_never_kept_even_if_highest() -> None:
     assert torch.equal(keep[0].sum(-1), torch.full((5,), 2))
 
 
+def test_a_spurious_node_can_lose_all_its_out_edges_under_per_target_topk() -> None:
+    """Node 0 (say a light/sign box) is every target's least relevant source."""
+    n, k = 6, 3
+    score = torch.rand(1, n, n) * 0.5 + 0.4  # (1, N, N), [f, i, j]: source i -> target j
+    score[0, 0, :] = 0.01  # the spurious node's out-edges score lowest for every target
+    pairs = pair_mask(torch.ones(1, n, dtype=torch.bool))
+    per_target = prune_topk_threshold(score, pairs, k, tau=2.0, group="target")
+    assert not per_target[0, 0].any()  # silenced: it sends no message at all
+    assert torch.equal(per_target[0].sum(dim=0), torch.full((n,), k))  # K sources per target
+    per_source = prune_topk_threshold(score, pairs, k, tau=2.0, group="source")
+    assert int(per_source[0, 0].sum()) == k  # curve-v1: every node always sends K messages
+
+
+def test_per_target_topk_hand_case_and_tau_union() -> None:
+    score = torch.tensor(
+        [
+            [0.0, 0.9, 0.2, 0.3],
+            [0.1, 0.0, 0.4, 0.95],
+            [0.5, 0.6, 0.0, 0.7],
+            [0.2, 0.1, 0.3, 0.0],
+        ]
+    ).unsqueeze(0)
+    pairs = pair_mask(torch.ones(1, 4, dtype=torch.bool))
+    keep = prune_topk_threshold(score, pairs, 1, 0.8, group="target")
+    expected = torch.zeros(4, 4, dtype=torch.bool)
+    for i, j in [(2, 0), (0, 1), (1, 2), (1, 3)]:  # each column's best source
+        expected[i, j] = True
+    assert torch.equal(keep[0], expected)  # 0.9 and 0.95 are above tau and already kept
+    low = prune_topk_threshold(score, pairs, 1, 0.65, group="target")
+    assert low[0, 2, 3] and not low[0, 2, 1]  # 0.7 > tau joins; 0.6 does not
+    with pytest.raises(ValueError):
+        prune_topk_threshold(score, pairs, 1, 0.5, group="row")
+
+
+def test_score_scaled_weights_carry_the_score_and_normalised_ones_do_not() -> None:
+    score = torch.rand(2, 5, 5) * 0.8 + 0.1
+    sigma = torch.rand(2, 5, 5) + 0.5
+    keep = pair_mask(torch.ones(2, 5, dtype=torch.bool))
+    scaled = edge_weights(score, sigma, keep, "score_scaled")
+    inverse = torch.where(keep, 1.0 / (sigma + 1e-3), 0.0)
+    expected = score * inverse / inverse.sum(dim=1, keepdim=True)
+    torch.testing.assert_close(scaled, torch.where(keep, expected, 0.0))
+    torch.testing.assert_close(edge_weights(score * 0.5, sigma, keep, "score_scaled"), scaled * 0.5)
+    normalised = edge_weights(score, sigma, keep, "normalised")
+    torch.testing.assert_close(edge_weights(score * 0.5, sigma, keep, "normalised"), normalised)
+    torch.testing.assert_close(normalised.sum(dim=1), torch.ones(2, 5))
+    plain = edge_weights(score, None, keep, "score_scaled")  # no uncertainty: 1 / |N(j)|
+    torch.testing.assert_close(plain, torch.where(keep, score / 4, 0.0))
+
+
 @pytest.mark.parametrize("k", [3, 4, 10])
 def test_k_at_least_n_minus_one_keeps_every_pair(k: int) -> None:
     mask = torch.tensor([[True, True, True, True, False, False]])
     pairs = pair_mask(mask)
-    keep = prune_topk_threshold(torch.rand(1, 6, 6), pairs, k, tau=2.0)
-    assert torch.equal(keep, pairs)
+    for group in ("source", "target"):
+        keep = prune_topk_threshold(torch.rand(1, 6, 6), pairs, k, tau=2.0, group=group)
+        assert torch.equal(keep, pairs)
 
 
 def test_padding_never_selected_when_few_real_nodes() -> None:
     mask = torch.tensor([[True, True, False, False, False]])
     score = torch.rand(1, 5, 5)
     score[0, :, 2:] = 5.0  # padded targets look attractive
-    keep = prune_topk_threshold(score, pair_mask(mask), 3, 0.5)
-    assert keep[0].nonzero().tolist() == [[0, 1], [1, 0]]
+    score[0, 2:, :] = 5.0  # and so do padded sources
+    for group in ("source", "target"):
+        keep = prune_topk_threshold(score, pair_mask(mask), 3, 0.5, group=group)
+        assert keep[0].nonzero().tolist() == [[0, 1], [1, 0]]
 
 
 def test_normalise_incoming_sums_to_one_per_target() -> None:

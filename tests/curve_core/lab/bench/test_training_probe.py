@@ -4,7 +4,14 @@ import pytest
 import torch
 
 from curve_core.lab.bench.model_latency import frame
-from curve_core.lab.bench.training_probe import WHAT_IFS, build_model
+from curve_core.lab.bench.training_probe import (
+    WHAT_IFS,
+    build_model,
+    graph_health,
+    parse_overrides,
+    relation_spread,
+)
+from curve_core.lab.dataset import SequenceTensors
 
 
 def frames(n: int = 7) -> tuple[torch.Tensor, torch.Tensor]:
@@ -14,10 +21,11 @@ def frames(n: int = 7) -> tuple[torch.Tensor, torch.Tensor]:
     return torch.cat(x), torch.cat(mask)
 
 
+@pytest.mark.parametrize("version", [1, 2])
 @pytest.mark.parametrize("what_if", WHAT_IFS)
-def test_every_what_if_trains_a_step(what_if: str) -> None:
+def test_every_what_if_trains_a_step(what_if: str, version: int) -> None:
     torch.manual_seed(0)
-    model = build_model("curve", what_if).train()
+    model = build_model("curve", what_if, version).train()
     x, mask = frames()
     _, loss = model(x[None], mask[None], torch.ones(1, 3, dtype=torch.bool), torch.tensor([1]))
     loss.total.backward()
@@ -26,8 +34,8 @@ def test_every_what_if_trains_a_step(what_if: str) -> None:
 
 def test_one_type_keeps_the_edges_and_uses_type_zero() -> None:
     torch.manual_seed(0)
-    base = build_model("curve", "none").eval()
-    one = build_model("curve", "one-type").eval()
+    base = build_model("curve", "none", 1).eval()
+    one = build_model("curve", "one-type", 1).eval()
     one.load_state_dict(base.state_dict())
     x, mask = frames()
     a, b = base.encode_frames(x, mask), one.encode_frames(x, mask)
@@ -37,11 +45,11 @@ def test_one_type_keeps_the_edges_and_uses_type_zero() -> None:
 
 def test_straight_through_forward_equals_argmax_typing_and_soft_type_spreads_messages() -> None:
     torch.manual_seed(0)
-    base = build_model("curve", "none").eval()
+    base = build_model("curve", "none", 1).eval()  # these what-ifs change curve-v1's typing
     x, mask = frames()
     reference = base.encode_frames(x, mask)
     for what_if in ("straight-through", "soft-type"):
-        model = build_model("curve", what_if).eval()
+        model = build_model("curve", what_if, 1).eval()
         model.load_state_dict(base.state_dict())
         enc = model.encode_frames(x, mask)
         assert torch.equal(enc.relations, reference.relations)  # reported types: argmax
@@ -52,3 +60,32 @@ def test_straight_through_forward_equals_argmax_typing_and_soft_type_spreads_mes
             kept = reference.relations.any(-1)
             assert ((enc.weight > 0).sum(-1)[kept] > 1).all()
             torch.testing.assert_close(enc.weight.sum(-1), reference.weight.sum(-1))
+
+
+def test_overrides_are_typed_and_config_1_is_curve_v1() -> None:
+    overrides = parse_overrides(["edge_typing=one", "kl_free_bits=0.05", "top_k=2"])
+    assert overrides == {"edge_typing": "one", "kl_free_bits": 0.05, "top_k": 2}
+    assert parse_overrides(["graph_from_means=false"]) == {"graph_from_means": False}
+    with pytest.raises(SystemExit):
+        parse_overrides(["colour=red"])
+    model = build_model("curve", "none", 1, {"top_k": 2})
+    assert model.config.config_version == 1 and model.config.topk_group == "source"
+    assert model.config.top_k == 2
+
+
+def test_graph_health_reads_v2_as_one_graph_and_leaves_the_rng_alone() -> None:
+    x, mask = frames()
+    data = SequenceTensors(
+        x=x[None], node_mask=mask[None], frame_mask=torch.ones(1, 3, dtype=torch.bool),
+        label=torch.tensor([1]),
+    )  # fmt: skip
+    torch.manual_seed(0)
+    v2, v1 = build_model("curve", "none", 2), build_model("curve", "none", 1)
+    state = torch.get_rng_state()
+    health = graph_health(v2, data)
+    assert torch.equal(torch.get_rng_state(), state)
+    assert health["jaccard"] == 1.0  # the same graph in training and eval mode
+    assert 0 <= health["type_entropy"] <= 3.59 and 0 < health["modal_share"] <= 1
+    assert graph_health(v1, data)["jaccard"] < 1.0  # curve-v1 trains on sampled graphs
+    spread = relation_spread(v2, data)
+    assert spread["sigma_std"] >= 0 and 0 < spread["alpha_mean"] < 1
