@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from curve_core.config import LEGACY_V1
 from curve_core.features import Detection, Frame, default_anchors
 from curve_core.lab.dataset import SequenceTensors
 from curve_core.lab.train import EvalOutputs, TrainConfig, fit, predict
@@ -83,3 +84,26 @@ def test_on_epoch_sees_every_epoch_and_an_eval_mode_read_leaves_training_unchang
     history = run(probe)
     assert [r["epoch"] for r in seen] == [1, 2, 3] and seen == history
     assert run() == history
+
+
+@pytest.mark.parametrize("version", [2, 1])
+def test_a_short_toy_run_shows_the_kl_leaving_the_prior(make_config, version: int) -> None:
+    """Config v2: the posteriors' means fall toward the prior, then leave it as the graph path
+    learns (the means' KL ends above where it started). curve-v1 decays to the prior instead,
+    because its training graphs are samples (docs/model.md, "Configuration versions")."""
+    overrides = {} if version == 2 else dict(LEGACY_V1)
+    torch.manual_seed(0)
+    model = CurveModel(make_config(window=4, dropout=0.1, **overrides))
+    data = toy_sequences(64, seed=0, window=4)
+    config = TrainConfig(lr=3e-3, weight_decay=0.0, batch_size=16, epochs=16, patience=16)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # one reduction order, and fast on a busy machine
+    try:
+        history = fit(model, data, data, config, progress=lambda _: None).history
+    finally:
+        torch.set_num_threads(threads)
+    kl = [row["kl_mu"] for row in history]  # 0.5 ||mu||^2 per posterior, node + relation
+    if version == 2:
+        assert kl[-1] > kl[0] and kl[-1] > 3 * min(kl), kl
+    else:
+        assert kl[-1] < 0.2 * kl[0] and kl[-1] <= 1.05 * min(kl), kl
