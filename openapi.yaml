@@ -17,7 +17,7 @@ paths:
       - sessions
       summary: Post one frame; get the window's prediction
       description: The first frame creates the session; later ones need a higher ``frame_index``.
-      operationId: post_frame_v1_sessions__session_id__frames_post
+      operationId: sessions-post_frame
       security:
       - APIKeyHeader: []
       - HTTPBearer: []
@@ -115,7 +115,7 @@ paths:
       tags:
       - sessions
       summary: A session's window and latest prediction
-      operationId: get_session_v1_sessions__session_id__get
+      operationId: sessions-get_session
       security:
       - APIKeyHeader: []
       - HTTPBearer: []
@@ -153,7 +153,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '404':
-          description: Unknown session
+          description: Unknown session (or, under /v2, unknown model or version)
           content:
             application/problem+json:
               schema:
@@ -180,7 +180,7 @@ paths:
       tags:
       - sessions
       summary: End a session
-      operationId: delete_session_v1_sessions__session_id__delete
+      operationId: sessions-delete_session
       security:
       - APIKeyHeader: []
       - HTTPBearer: []
@@ -214,7 +214,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '404':
-          description: Unknown session
+          description: Unknown session (or, under /v2, unknown model or version)
           content:
             application/problem+json:
               schema:
@@ -253,7 +253,7 @@ paths:
       tags:
       - sessions
       summary: The sparse graphs of a session's window, with statistics
-      operationId: get_graph_v1_sessions__session_id__graph_get
+      operationId: sessions-get_graph
       security:
       - APIKeyHeader: []
       - HTTPBearer: []
@@ -291,7 +291,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '404':
-          description: Unknown session
+          description: Unknown session (or, under /v2, unknown model or version)
           content:
             application/problem+json:
               schema:
@@ -319,7 +319,7 @@ paths:
       tags:
       - predict
       summary: Predict over a window of frames without a session
-      operationId: predict_v1_predict_post
+      operationId: predict-predict
       requestBody:
         content:
           application/json:
@@ -377,7 +377,7 @@ paths:
       tags:
       - model
       summary: Name, version, sha256, window, config and reference of the checkpoint
-      operationId: get_model_v1_model_get
+      operationId: model-get_model
       responses:
         '200':
           description: Successful Response
@@ -411,12 +411,256 @@ paths:
       security:
       - APIKeyHeader: []
       - HTTPBearer: []
+  /v2/models/{model_name}:
+    get:
+      tags:
+      - oip
+      summary: OIP model metadata
+      operationId: oip-model_metadata
+      security:
+      - APIKeyHeader: []
+      - HTTPBearer: []
+      parameters:
+      - name: model_name
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Model Name
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ModelMetadata'
+        '401':
+          description: No API key (CURVE_API_KEYS is set)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: Unknown API key
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: Unknown session (or, under /v2, unknown model or version)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '503':
+          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v2/models/{model_name}/versions/{model_version}:
+    get:
+      tags:
+      - oip
+      summary: OIP model metadata of one version
+      operationId: oip-model_version_metadata
+      security:
+      - APIKeyHeader: []
+      - HTTPBearer: []
+      parameters:
+      - name: model_name
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Model Name
+      - name: model_version
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Model Version
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ModelMetadata'
+        '401':
+          description: No API key (CURVE_API_KEYS is set)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: Unknown API key
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: Unknown session (or, under /v2, unknown model or version)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '503':
+          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v2/models/{model_name}/ready:
+    get:
+      tags:
+      - oip
+      summary: OIP model readiness
+      operationId: oip-model_ready
+      security:
+      - APIKeyHeader: []
+      - HTTPBearer: []
+      parameters:
+      - name: model_name
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Model Name
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ModelReady'
+        '401':
+          description: No API key (CURVE_API_KEYS is set)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: Unknown API key
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: Unknown session (or, under /v2, unknown model or version)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '503':
+          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v2/models/{model_name}/versions/{model_version}/ready:
+    get:
+      tags:
+      - oip
+      summary: OIP readiness of one model version
+      operationId: oip-model_version_ready
+      security:
+      - APIKeyHeader: []
+      - HTTPBearer: []
+      parameters:
+      - name: model_name
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Model Name
+      - name: model_version
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Model Version
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ModelReady'
+        '401':
+          description: No API key (CURVE_API_KEYS is set)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: Unknown API key
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: Unknown session (or, under /v2, unknown model or version)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '503':
+          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
   /health/live:
     get:
       tags:
       - health
       summary: The process is up
-      operationId: live_health_live_get
+      operationId: health-live
       responses:
         '200':
           description: Successful Response
@@ -429,7 +673,7 @@ paths:
       tags:
       - health
       summary: Model loaded and session store reachable
-      operationId: ready_health_ready_get
+      operationId: health-ready
       responses:
         '200':
           description: Successful Response
@@ -448,12 +692,62 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+  /v2:
+    get:
+      tags:
+      - oip
+      summary: OIP server metadata
+      operationId: oip-server_metadata
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ServerMetadata'
+  /v2/health/live:
+    get:
+      tags:
+      - oip
+      summary: OIP liveness
+      operationId: oip-server_live
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ServerLive'
+  /v2/health/ready:
+    get:
+      tags:
+      - oip
+      summary: OIP readiness
+      operationId: oip-server_ready
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ServerReady'
+        '503':
+          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
   /metrics:
     get:
       tags:
       - metrics
       summary: Prometheus metrics
-      operationId: metrics_metrics_get
+      operationId: metrics-metrics
       responses:
         '200':
           description: Successful Response
@@ -490,7 +784,7 @@ components:
           minItems: 4
           title: Bbox
           description: '[xL, yT, xR, yB] in pixels; xR >= xL, yB >= yT; a box may stick out of the image
-            by CURVE_BBOX_TOLERANCE of its size (default 2 %) and is then clipped'
+            by CURVE_BBOX_TOLERANCE of its size and is then clipped'
         track_id:
           anyOf:
           - type: integer
@@ -583,7 +877,7 @@ components:
             $ref: '#/components/schemas/DetectionIn'
           type: array
           title: Detections
-          description: at most CURVE_MAX_DETECTIONS (default 128)
+          description: at most CURVE_MAX_DETECTIONS
       type: object
       required:
       - frame_index
@@ -796,6 +1090,15 @@ components:
       - std_edges
       title: GraphStats
       description: Graph metrics over frames (paper's Avg Deg, Avg Edges, Std Edges).
+    HTTPValidationError:
+      properties:
+        detail:
+          items:
+            $ref: '#/components/schemas/ValidationError'
+          type: array
+          title: Detail
+      type: object
+      title: HTTPValidationError
     ImageSize:
       properties:
         width:
@@ -877,6 +1180,68 @@ components:
         sha256: 3b7e1f0c9a5d4e2b8c6f1a0d9e8b7c6a5f4e3d2c1b0a9f8e7d6c5b4a3f2e1d0c
         version: 1.0.0
         window: 10
+    ModelMetadata:
+      properties:
+        name:
+          type: string
+          title: Name
+        versions:
+          items:
+            type: string
+          type: array
+          title: Versions
+        platform:
+          type: string
+          title: Platform
+        inputs:
+          items:
+            $ref: '#/components/schemas/TensorMetadata'
+          type: array
+          title: Inputs
+        outputs:
+          items:
+            $ref: '#/components/schemas/TensorMetadata'
+          type: array
+          title: Outputs
+      type: object
+      required:
+      - name
+      - versions
+      - platform
+      - inputs
+      - outputs
+      title: ModelMetadata
+      description: 'The model as OIP clients see it: versions, platform and its tensors.'
+      examples:
+      - inputs:
+        - datatype: FP32
+          name: object_features
+          shape:
+          - -1
+          - -1
+          - 15
+        name: curve
+        outputs:
+        - datatype: FP32
+          name: collision_probability
+          shape:
+          - 1
+        platform: pytorch
+        versions:
+        - 1.0.0
+    ModelReady:
+      properties:
+        name:
+          type: string
+          title: Name
+        ready:
+          type: boolean
+          title: Ready
+      type: object
+      required:
+      - name
+      - ready
+      title: ModelReady
     ModelRef:
       properties:
         name:
@@ -1076,6 +1441,44 @@ components:
           model: true
           store: true
         status: ready
+    ServerLive:
+      properties:
+        live:
+          type: boolean
+          title: Live
+      type: object
+      required:
+      - live
+      title: ServerLive
+    ServerMetadata:
+      properties:
+        name:
+          type: string
+          title: Name
+        version:
+          type: string
+          title: Version
+        extensions:
+          items:
+            type: string
+          type: array
+          title: Extensions
+          description: protocol extensions this server supports
+      type: object
+      required:
+      - name
+      - version
+      - extensions
+      title: ServerMetadata
+    ServerReady:
+      properties:
+        ready:
+          type: boolean
+          title: Ready
+      type: object
+      required:
+      - ready
+      title: ServerReady
     SessionGraph:
       properties:
         session_id:
@@ -1178,6 +1581,53 @@ components:
           capacity: 10
           complete: true
           frames: 10
+    TensorMetadata:
+      properties:
+        name:
+          type: string
+          title: Name
+        datatype:
+          type: string
+          title: Datatype
+          description: OIP datatype, e.g. FP32, INT64, BOOL
+        shape:
+          items:
+            type: integer
+          type: array
+          title: Shape
+          description: -1 for a dimension of variable size
+      type: object
+      required:
+      - name
+      - datatype
+      - shape
+      title: TensorMetadata
+    ValidationError:
+      properties:
+        loc:
+          items:
+            anyOf:
+            - type: string
+            - type: integer
+          type: array
+          title: Location
+        msg:
+          type: string
+          title: Message
+        type:
+          type: string
+          title: Error Type
+        input:
+          title: Input
+        ctx:
+          type: object
+          title: Context
+      type: object
+      required:
+      - loc
+      - msg
+      - type
+      title: ValidationError
     WindowInfo:
       properties:
         capacity:
@@ -1210,7 +1660,9 @@ components:
       scheme: bearer
 tags:
 - name: sessions
-  description: Rolling-window sessions, one per client stream.
+  description: 'Rolling-window sessions, one per client stream. In the terms of Triton''s sequence extension:
+    `session_id` is the sequence id, the first frame starts the sequence, `DELETE` ends it, `CURVE_SESSION_TTL_S`
+    is the idle timeout.'
 - name: predict
   description: Stateless prediction over a window.
 - name: model
@@ -1219,3 +1671,5 @@ tags:
   description: Liveness and readiness probes.
 - name: metrics
   description: Prometheus exposition.
+- name: oip
+  description: Open Inference Protocol (KServe / Triton v2) health and model metadata.

@@ -17,7 +17,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
@@ -163,9 +162,3 @@ def update_checkpoint_meta(path: str | Path, **keys: Any) -> None:
         raise CheckpointError(f"refusing to overwrite checkpoint keys {clash}")
     document.update(keys)
     json_path.write_text(json.dumps(document, indent=2) + "\n")
-
-
-def state_dicts_equal(a: torch.nn.Module, b: torch.nn.Module) -> bool:
-    """Bit-exact comparison of two modules' parameters and buffers."""
-    sa, sb = a.state_dict(), b.state_dict()
-    return sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)

@@ -40,6 +40,7 @@ INVALID_INPUT = ProblemKind("invalid-input", "Invalid input", 422)
 BAD_REQUEST = ProblemKind("bad-request", "Malformed request", 400)
 NOT_FOUND = ProblemKind("not-found", "Not found", 404)
 SESSION_NOT_FOUND = ProblemKind("session-not-found", "Unknown session", 404)
+MODEL_NOT_FOUND = ProblemKind("model-not-found", "Unknown model or version", 404)
 METHOD_NOT_ALLOWED = ProblemKind("method-not-allowed", "Method not allowed", 405)
 FRAME_OUT_OF_ORDER = ProblemKind("frame-out-of-order", "Frame out of order", 409)
 PAYLOAD_TOO_LARGE = ProblemKind("payload-too-large", "Request body too large", 413)
@@ -58,6 +59,7 @@ KINDS: tuple[ProblemKind, ...] = (
     BAD_REQUEST,
     NOT_FOUND,
     SESSION_NOT_FOUND,
+    MODEL_NOT_FOUND,
     METHOD_NOT_ALLOWED,
     FRAME_OUT_OF_ORDER,
     PAYLOAD_TOO_LARGE,
@@ -97,6 +99,10 @@ class InvalidInput(ServiceError):
 
 class SessionNotFound(ServiceError):
     kind = SESSION_NOT_FOUND
+
+
+class ModelNotFound(ServiceError):
+    kind = MODEL_NOT_FOUND
 
 
 class FrameOutOfOrder(ServiceError):

@@ -10,6 +10,7 @@ from typing import Any
 
 from fastapi import Depends, FastAPI
 from fastapi.openapi.utils import get_openapi
+from fastapi.routing import APIRoute
 
 from service.deps import require_api_key
 from service.engine import Engine
@@ -33,12 +34,26 @@ does the same for a window sent at once. Errors are `application/problem+json` (
 a `urn:curve:problem:*` type. Configuration: `CURVE_*` environment variables.
 """
 TAGS = [
-    {"name": "sessions", "description": "Rolling-window sessions, one per client stream."},
+    {
+        "name": "sessions",
+        "description": "Rolling-window sessions, one per client stream. In the terms of Triton's "
+        "sequence extension: `session_id` is the sequence id, the first frame starts the "
+        "sequence, `DELETE` ends it, `CURVE_SESSION_TTL_S` is the idle timeout.",
+    },
     {"name": "predict", "description": "Stateless prediction over a window."},
     {"name": "model", "description": "The served checkpoint."},
     {"name": "health", "description": "Liveness and readiness probes."},
     {"name": "metrics", "description": "Prometheus exposition."},
+    {
+        "name": "oip",
+        "description": "Open Inference Protocol (KServe / Triton v2) health and model metadata.",
+    },
 ]
+
+
+def operation_id(route: APIRoute) -> str:
+    """Readable operationIds, tag then function name: ``sessions-post_frame``."""
+    return f"{route.tags[0]}-{route.name}" if route.tags else route.name
 
 
 async def _sweep_forever(store: SessionStore, period_s: float) -> None:
@@ -116,6 +131,7 @@ def create_app(
         description=DESCRIPTION,
         openapi_tags=TAGS,
         lifespan=lifespan,
+        generate_unique_id_function=operation_id,
     )
     app.openapi = _problem_only_openapi(app)  # type: ignore[method-assign]
     app.state.settings, app.state.metrics = settings, metrics

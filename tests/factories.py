@@ -1,6 +1,8 @@
-"""The one factory of model configs for tests: every suite builds its configs through it."""
+"""Test helpers shared by suites: the one factory of model configs, and module comparison."""
 
 from __future__ import annotations
+
+import torch
 
 from curve_core.config import CurveConfig
 
@@ -23,3 +25,9 @@ def tiny_config(**overrides: object) -> CurveConfig:
     )
     base.update(overrides)
     return CurveConfig(**base)  # type: ignore[arg-type]
+
+
+def state_dicts_equal(a: torch.nn.Module, b: torch.nn.Module) -> bool:
+    """Bit-exact comparison of two modules' parameters and buffers."""
+    sa, sb = a.state_dict(), b.state_dict()
+    return sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from service.routers import health, metrics, model, predict, sessions
+from service.routers import health, metrics, model, oip, predict, sessions
 
-API_ROUTERS = (sessions.router, predict.router, model.router)
-OPEN_ROUTERS = (health.router, metrics.router)
+API_ROUTERS = (sessions.router, predict.router, model.router, oip.models_router)
+OPEN_ROUTERS = (health.router, oip.router, metrics.router)

@@ -14,6 +14,19 @@ router = APIRouter(prefix="/health", tags=["health"])
 log = logging.getLogger(__name__)
 
 
+async def readiness_checks(request: Request) -> dict[str, bool]:
+    """``{"model": loaded and running, "store": reachable}`` (shared with ``/v2/health/ready``)."""
+    engine = getattr(request.app.state, "engine", None)
+    store = getattr(request.app.state, "store", None)
+    checks = {"model": engine is not None and engine.running, "store": False}
+    if store is not None:
+        try:
+            checks["store"] = await store.ping()
+        except Exception:  # an unreachable store is "not ready", never a 500
+            log.exception("session store ping failed")
+    return checks
+
+
 @router.get("/live", response_model=Liveness, summary="The process is up")
 async def live() -> Liveness:
     return Liveness()
@@ -26,14 +39,7 @@ async def live() -> Liveness:
     responses=problems(503),
 )
 async def ready(request: Request) -> Readiness:
-    engine = getattr(request.app.state, "engine", None)
-    store = getattr(request.app.state, "store", None)
-    checks = {"model": engine is not None and engine.running, "store": False}
-    if store is not None:
-        try:
-            checks["store"] = await store.ping()
-        except Exception:  # an unreachable store is "not ready", never a 500
-            log.exception("session store ping failed")
+    checks = await readiness_checks(request)
     if not all(checks.values()):
         failing = ", ".join(name for name, ok in checks.items() if not ok)
         raise NotReady(f"not ready: {failing}", extensions={"checks": checks})

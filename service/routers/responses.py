@@ -10,7 +10,7 @@ from service.schemas.problem import Problem
 _DESCRIPTIONS = {
     401: "No API key (CURVE_API_KEYS is set)",
     403: "Unknown API key",
-    404: "Unknown session",
+    404: "Unknown session (or, under /v2, unknown model or version)",
     409: "frame_index not after the session's last frame",
     413: "Body larger than CURVE_MAX_BODY_BYTES",
     422: "Invalid input: unknown category, non-finite number, bad box, too many detections, "

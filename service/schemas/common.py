@@ -42,7 +42,7 @@ class DetectionIn(Schema):
     category: Category = Field(description=f"one of {', '.join(CATEGORIES)}")
     bbox: tuple[Finite, Finite, Finite, Finite] = Field(
         description="[xL, yT, xR, yB] in pixels; xR >= xL, yB >= yT; a box may stick out of "
-        "the image by CURVE_BBOX_TOLERANCE of its size (default 2 %) and is then clipped"
+        "the image by CURVE_BBOX_TOLERANCE of its size and is then clipped"
     )
     track_id: Int64 | None = Field(None, description="the detector's track id, echoed back")
     score: Finite | None = Field(None, description="detector confidence (not used by the model)")
@@ -64,7 +64,7 @@ class FrameIn(Schema):
     timestamp: Finite | None = Field(None, description="seconds, echoed back")
     image: ImageSize
     detections: list[DetectionIn] = Field(
-        default_factory=list, description="at most CURVE_MAX_DETECTIONS (default 128)"
+        default_factory=list, description="at most CURVE_MAX_DETECTIONS"
     )
 
     def to_core(self) -> Frame:

@@ -9,9 +9,9 @@ from curve_core.checkpoint import (
     checkpoint_paths,
     load_checkpoint,
     save_checkpoint,
-    state_dicts_equal,
 )
 from curve_core.model.curve import CurveModel
+from tests.factories import state_dicts_equal
 
 
 @pytest.fixture

@@ -35,6 +35,13 @@ def test_openapi_documents_the_contract(client: TestClient) -> None:
         "/health/live",
         "/health/ready",
         "/metrics",
+        "/v2",
+        "/v2/health/live",
+        "/v2/health/ready",
+        "/v2/models/{model_name}",
+        "/v2/models/{model_name}/versions/{model_version}",
+        "/v2/models/{model_name}/ready",
+        "/v2/models/{model_name}/versions/{model_version}/ready",
     }
     post = spec["paths"]["/v1/sessions/{session_id}/frames"]["post"]
     assert {"401", "403", "409", "413", "422", "429", "503"} <= set(post["responses"])
