@@ -45,9 +45,8 @@ import torch
 from torch import Tensor
 
 from curve_core.config import CurveConfig
-from curve_core.features import CATEGORY_INDEX
-from curve_core.lab.dataset import SequenceTensors
 from curve_core.lab.experiments import VARIANTS, ProtocolSizes, build_benchmark, variant_config
+from curve_core.lab.health import graph_health, relation_spread, training_health
 from curve_core.lab.train import EvalOutputs, TrainConfig, fit
 from curve_core.model.curve import CurveModel
 
@@ -138,71 +137,6 @@ def build_model(
     return model
 
 
-def _kept(model: CurveModel, x: Tensor, node_mask: Tensor) -> tuple[Tensor, Tensor]:
-    """Kept edges ``(F, N, N)`` and their reported types' counts ``(F, R)``."""
-    frames = model.encode_frames(x, node_mask)
-    return frames.relations.any(dim=-1), frames.relations.sum(dim=(1, 2)).double()
-
-
-@torch.inference_mode()
-def graph_health(model: CurveModel, data: SequenceTensors) -> dict[str, float]:
-    """Train-vs-eval kept-edge Jaccard, type usage and light/sign out-degree (see the header).
-
-    The training-mode graphs are drawn with the RNG state saved and restored, so that reading
-    them leaves the run unchanged.
-    """
-    rng = torch.get_rng_state()
-    inter = union = 0
-    per_type, shares, clutter_deg = [], [], []
-    for batch in data.batches(128):
-        x, mask = batch.x[batch.frame_mask], batch.node_mask[batch.frame_mask]  # (F, N, 15)
-        model.eval()
-        kept, types = _kept(model, x, mask)
-        model.train()
-        kept_train, _ = _kept(model, x, mask)
-        inter += int((kept & kept_train).sum())
-        union += int((kept | kept_train).sum())
-        per_type.append(types.sum(dim=0))
-        edges = types.sum(dim=1)
-        shares.append(types.max(dim=1).values[edges > 0] / edges[edges > 0])
-        clutter = (x[..., 6 + CATEGORY_INDEX["light"]] > 0.5) | (
-            x[..., 6 + CATEGORY_INDEX["sign"]] > 0.5
-        )
-        clutter_deg.append(kept.sum(dim=-1)[clutter & mask].double())  # out-degree per node
-    torch.set_rng_state(rng)
-    model.train()
-    counts = torch.stack(per_type).sum(dim=0)  # (R,)
-    p = counts[counts > 0] / counts.sum().clamp_min(1)
-    degree = torch.cat(clutter_deg)
-    return {
-        "jaccard": inter / union if union else float("nan"),
-        "type_entropy": float(-(p * p.log2()).sum()) if len(p) else float("nan"),
-        "modal_share": float(torch.cat(shares).mean()) if shares else float("nan"),
-        "clutter_out_degree": float(degree.mean()) if len(degree) else float("nan"),
-        "clutter_silenced": float((degree == 0).double().mean()) if len(degree) else float("nan"),
-    }
-
-
-@torch.inference_mode()
-def relation_spread(model: CurveModel, data: SequenceTensors) -> dict[str, float]:
-    """Mean and std over real pairs of sigma_ij and alpha_ij, and the mean norms of the
-    correction ||alpha_ij z_s|| and of mu_ij (eval mode)."""
-    parts: dict[str, list[Tensor]] = {}
-    for batch in data.batches(128):
-        x, mask = batch.x[batch.frame_mask], batch.node_mask[batch.frame_mask]
-        for k, v in model.relation_diagnostics(x, mask).items():
-            parts.setdefault(k, []).append(v.double())
-    v = {k: torch.cat(p) for k, p in parts.items()}
-    return {
-        "sigma_mean": float(v["sigma"].mean()),
-        "sigma_std": float(v["sigma"].std()),
-        "alpha_mean": float(v["alpha"].mean()),
-        "alpha_std": float(v["alpha"].std()),
-        "correction": float(v["correction"].mean()),
-        "mu_norm": float(v["mu_norm"].mean()),
-    }
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variant", default="curve", choices=list(VARIANTS))
@@ -268,8 +202,8 @@ def main() -> None:
 
 def summary(rows: list[dict[str, float]]) -> str:
     """One line: KL passing 0.3, epochs after 5 with val AUC < 0.5, late AUC range, Jaccard."""
-    first = next((r["epoch"] for r in rows if r["epoch"] > 5 and r["kl"] >= 0.3), None)
-    low = [int(r["epoch"]) for r in rows if r["epoch"] > 5 and r["val_auc"] < 0.5]
+    health = training_health(rows)
+    first, low = health["kl_passes_epoch"], health["low_auc_epochs"]
     late = [r["val_auc"] for r in rows if r["epoch"] >= 13] or [math.nan]
     jac = [r["jaccard"] for r in rows if r["epoch"] > 5] or [math.nan]
     return (

@@ -4,14 +4,7 @@ import pytest
 import torch
 
 from curve_core.lab.bench.model_latency import frame
-from curve_core.lab.bench.training_probe import (
-    WHAT_IFS,
-    build_model,
-    graph_health,
-    parse_overrides,
-    relation_spread,
-)
-from curve_core.lab.dataset import SequenceTensors
+from curve_core.lab.bench.training_probe import WHAT_IFS, build_model, parse_overrides
 
 
 def frames(n: int = 7) -> tuple[torch.Tensor, torch.Tensor]:
@@ -71,21 +64,3 @@ def test_overrides_are_typed_and_config_1_is_curve_v1() -> None:
     model = build_model("curve", "none", 1, {"top_k": 2})
     assert model.config.config_version == 1 and model.config.topk_group == "source"
     assert model.config.top_k == 2
-
-
-def test_graph_health_reads_v2_as_one_graph_and_leaves_the_rng_alone() -> None:
-    x, mask = frames()
-    data = SequenceTensors(
-        x=x[None], node_mask=mask[None], frame_mask=torch.ones(1, 3, dtype=torch.bool),
-        label=torch.tensor([1]),
-    )  # fmt: skip
-    torch.manual_seed(0)
-    v2, v1 = build_model("curve", "none", 2), build_model("curve", "none", 1)
-    state = torch.get_rng_state()
-    health = graph_health(v2, data)
-    assert torch.equal(torch.get_rng_state(), state)
-    assert health["jaccard"] == 1.0  # the same graph in training and eval mode
-    assert 0 <= health["type_entropy"] <= 3.59 and 0 < health["modal_share"] <= 1
-    assert graph_health(v1, data)["jaccard"] < 1.0  # curve-v1 trains on sampled graphs
-    spread = relation_spread(v2, data)
-    assert spread["sigma_std"] >= 0 and 0 < spread["alpha_mean"] < 1
