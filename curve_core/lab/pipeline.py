@@ -8,7 +8,7 @@ import logging
 import math
 import platform
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +45,7 @@ from curve_core.lab.experiments import (
 )
 from curve_core.lab.progress import epoch_bar, runs_bar
 from curve_core.lab.report import ablation_table, cell, curve_rows, main_table, separation_table
+from curve_core.lab.results import EvaluationReport, Row, RunRecord, Stat, VariantSummary
 from curve_core.lab.sim import generate_sequences, get_preset
 from curve_core.lab.sim.config import GENERATOR_VERSION
 from curve_core.lab.train import TrainConfig, TrainResult, predict
@@ -142,43 +143,44 @@ class EvaluateJob:
     checkpoint: Path | None = None
 
 
-def summarise_runs(runs: list[dict[str, Any]]) -> dict[str, Any]:
-    """Mean ± std over the seeds of one variant, from the run records of ``Run.summary``."""
+def summarise_runs(runs: list[RunRecord]) -> VariantSummary:
+    """Mean ± std over the seeds of one variant."""
 
-    def over(split: str) -> dict[str, dict[str, float]]:
-        return {k: mean_std([r[split][k] for r in runs]) for k in runs[0][split]}
+    def over(split: str) -> dict[str, Stat]:
+        first = getattr(runs[0], split)
+        return {k: mean_std([getattr(r, split)[k] for r in runs]) for k in first}
 
-    seps = [r["separation"] for r in runs]
-    dota = [r["dota_zero_shot"]["auc_peak_probability"] for r in runs if "dota_zero_shot" in r]
-    return {
-        "seeds": [r["seed"] for r in runs],
-        "test": over("test"),
-        "shifted": over("shifted"),
-        "separation": {
-            split: {k: mean_std([s[split][k] for s in seps]) for k in ("mu_cor", "mu_wro")}
+    dota = [r.dota_zero_shot["auc_peak_probability"] for r in runs if r.dota_zero_shot]
+    return VariantSummary(
+        seeds=[r.seed for r in runs],
+        test=over("test"),
+        shifted=over("shifted"),
+        separation={
+            split: {
+                k: mean_std([r.separation[split][k] for r in runs]) for k in ("mu_cor", "mu_wro")
+            }
             for split in ("test", "shifted")
         },
-        "dota_auc": mean_std(dota),
-        "tau": [r["tau"] for r in runs],
-        "train_seconds": [r["train_seconds"] for r in runs],
-    }
+        dota_auc=mean_std(dota),
+        tau=[r.tau for r in runs],
+        train_seconds=[r.train_seconds for r in runs],
+    )
 
 
-def finalise(results: dict[str, Any]) -> dict[str, Any]:
+def finalise(report: EvaluationReport) -> EvaluationReport:
     """Recompute the per-variant summaries from the run records (also after merging files)."""
-    by_variant: dict[str, list[dict[str, Any]]] = {}
-    for record in results["runs"]:
-        by_variant.setdefault(record["variant"], []).append(record)
-    results["summary"] = {name: summarise_runs(rs) for name, rs in by_variant.items()}
+    by_variant: dict[str, list[RunRecord]] = {}
+    for record in report.runs:
+        by_variant.setdefault(record.variant, []).append(record)
+    report.summary = {name: summarise_runs(rs) for name, rs in by_variant.items()}
     for key, column in (("noise", "sigma"), ("adaptation", "fraction")):
         tables = {
-            name: _mean_rows([r[key] for r in rs if key in r], column)
+            name: _mean_rows([getattr(r, key) for r in rs if getattr(r, key)], column)
             for name, rs in by_variant.items()
-            if any(key in r for r in rs)
+            if any(getattr(r, key) for r in rs)
         }
-        if tables:
-            results[key] = tables
-    return results
+        setattr(report, key, tables)
+    return report
 
 
 def checkpoint_run(path: Path, bench: Benchmark) -> Run:
@@ -198,12 +200,13 @@ def checkpoint_run(path: Path, bench: Benchmark) -> Run:
     )  # fmt: skip
 
 
-def _write(out: Path, results: dict[str, Any]) -> None:
+def _write(out: Path, report: EvaluationReport) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    (out / "evaluation.json").write_text(json.dumps(results, indent=2, default=float) + "\n")
+    text = json.dumps(report.to_dict(), indent=2, default=float)
+    (out / "evaluation.json").write_text(text + "\n")
 
 
-def _mean_rows(per_seed: list[list[dict[str, float]]], key: str) -> list[dict[str, Any]]:
+def _mean_rows(per_seed: list[list[Row]], key: str) -> list[Row]:
     """Mean ± std over seeds of tables with one row per ``key`` value (sigma, fraction)."""
     rows = []
     for i, first in enumerate(per_seed[0]):
@@ -216,7 +219,7 @@ def _mean_rows(per_seed: list[list[dict[str, float]]], key: str) -> list[dict[st
     return rows
 
 
-def evaluate(job: EvaluateJob) -> dict[str, Any]:
+def evaluate(job: EvaluateJob) -> EvaluationReport:
     """Train every variant for every seed on one protocol; write JSON and Markdown tables.
 
     Noise robustness and adaptation are measured per run, right after its training, so the
@@ -224,23 +227,21 @@ def evaluate(job: EvaluateJob) -> dict[str, Any]:
     """
     config = CurveConfig()
     bench = build_benchmark(job.protocol, config, job.sizes)
-    results: dict[str, Any] = {
-        "protocol": job.protocol,
-        "benchmark": bench.describe(),
-        "train_config": job.train.to_dict(),
-        "sizes": asdict(job.sizes),
-        "runs": [],
-    }
+    results = EvaluationReport(
+        protocol=job.protocol,
+        benchmark=bench.describe(),
+        train_config=job.train.to_dict(),
+        sizes=asdict(job.sizes),
+    )
     target = adaptation_target(job, config) if job.adaptation else None
 
     def record(run: Run) -> None:
-        summary = run.summary()
-        if (figure := dota_figure(run)) is not None:
-            summary["dota_zero_shot"] = figure
+        summary = RunRecord.from_dict(run.summary())
+        summary.dota_zero_shot = dota_figure(run)
         if job.noise and run.variant in NOISE_METHODS:
-            summary["noise"] = noise_robustness(run.model, bench.test)
+            summary.noise = noise_robustness(run.model, bench.test)
         if target is not None and run.variant in ADAPTATION_METHODS:
-            summary["adaptation"] = adaptation(
+            summary.adaptation = adaptation(
                 run.model,
                 *target,
                 job.train,
@@ -251,7 +252,7 @@ def evaluate(job: EvaluateJob) -> dict[str, Any]:
                     "[%s seed %d adaptation] %s", run.variant, run.seed, line
                 ),
             )
-        results["runs"].append(summary)
+        results.runs.append(summary)
         _write(job.out, results)  # partial results survive an interrupted evaluation
 
     if job.checkpoint is not None and "curve" not in job.variants:
@@ -267,23 +268,22 @@ def evaluate(job: EvaluateJob) -> dict[str, Any]:
     return results
 
 
-def publish(results: dict[str, Any], out: Path, checkpoint: Path | None) -> None:
+def publish(results: EvaluationReport, out: Path, checkpoint: Path | None) -> None:
     _write(out, results)
     (out / "evaluation.md").write_text(markdown(results))
     if checkpoint is not None:
         merge_into_checkpoint(checkpoint, results)
 
 
-def merge_reports(inputs: list[Path], out: Path, checkpoint: Path | None) -> dict[str, Any]:
+def merge_reports(inputs: list[Path], out: Path, checkpoint: Path | None) -> EvaluationReport:
     """One report from several ``evaluation.json`` of the same protocol and benchmark."""
-    parts = [json.loads(p.read_text()) for p in inputs]
-    protocols = {(p["protocol"], json.dumps(p["benchmark"], sort_keys=True)) for p in parts}
+    parts = [EvaluationReport.from_dict(json.loads(p.read_text())) for p in inputs]
+    protocols = {(p.protocol, json.dumps(p.benchmark, sort_keys=True)) for p in parts}
     if len(protocols) != 1:
         raise ValueError("reports to merge must share protocol and benchmark")
-    derived = ("runs", "summary", "noise", "adaptation")  # rebuilt from the runs by finalise
-    merged: dict[str, Any] = {k: v for k, v in parts[0].items() if k not in derived}
-    merged["runs"] = [r for p in parts for r in p["runs"]]
-    merged["merged_from"] = [str(p) for p in inputs]
+    merged = replace(
+        parts[0], runs=[r for p in parts for r in p.runs], merged_from=[str(p) for p in inputs]
+    )
     publish(finalise(merged), out, checkpoint)
     return merged
 
@@ -305,19 +305,20 @@ def adaptation_target(
     return train, val, test
 
 
-def merge_into_checkpoint(path: Path, results: dict[str, Any]) -> None:
+def merge_into_checkpoint(path: Path, results: EvaluationReport) -> None:
     """Write the baselines' and ablations' test/shifted means into the checkpoint's JSON.
 
     Entries already there for other variants are kept, so several evaluations can be merged.
     """
-    summary = results["summary"]
+    summary = results.summary
 
     def block(name: str) -> dict[str, Any]:
+        splits = {"test": summary[name].test, "shifted": summary[name].shifted}
         return {
-            split: {k: v["mean"] for k, v in summary[name][split].items()}
-            | {"std": {k: v["std"] for k, v in summary[name][split].items()}}
-            for split in ("test", "shifted")
-        } | {"seeds": summary[name]["seeds"], "protocol": results["protocol"]}
+            split: {k: v["mean"] for k, v in stats.items()}
+            | {"std": {k: v["std"] for k, v in stats.items()}}
+            for split, stats in splits.items()
+        } | {"seeds": summary[name].seeds, "protocol": results.protocol}
 
     current = read_checkpoint_json(path)
     merged = {
@@ -331,14 +332,14 @@ def merge_into_checkpoint(path: Path, results: dict[str, Any]) -> None:
     update_checkpoint_meta(path, **merged)
 
 
-def markdown(results: dict[str, Any]) -> str:
-    summary = results["summary"]
+def markdown(results: EvaluationReport) -> str:
+    summary = results.summary
     names = [n for n in VARIANTS if n in summary]
     parts = [
-        f"# Evaluation ({results['protocol']} protocol)",
+        f"# Evaluation ({results.protocol} protocol)",
         "",
         "Mean ± std over seeds "
-        + str(sorted({s for v in summary.values() for s in v["seeds"]}))
+        + str(sorted({s for v in summary.values() for s in v.seeds}))
         + " (a single seed shows its value); Acc/AUC/MCC in percent. Generated by "
         "`curve evaluate`; numbers are measured, see `evaluation.json` for every run.",
         "",
@@ -355,17 +356,17 @@ def markdown(results: dict[str, Any]) -> str:
         "| Method | AUC |",
         "|---|---|",
         *(
-            f"| {n} | {cell(summary[n]['dota_auc'], 'auc')} |"
+            f"| {n} | {cell(summary[n].dota_auc, 'auc')} |"
             for n in names
-            if not math.isnan(summary[n]["dota_auc"]["mean"])
+            if not math.isnan(summary[n].dota_auc["mean"])
         ),
     ]
-    if results.get("noise"):
-        parts += ["", "## Noise robustness (source test)", curve_rows(results["noise"], "sigma")]
-    if results.get("adaptation"):
+    if results.noise:
+        parts += ["", "## Noise robustness (source test)", curve_rows(results.noise, "sigma")]
+    if results.adaptation:
         parts += [
             "",
             "## Low-data adaptation to real_like",
-            curve_rows(results["adaptation"], "fraction"),
+            curve_rows(results.adaptation, "fraction"),
         ]
     return "\n".join(parts) + "\n"

@@ -16,6 +16,7 @@ import numpy as np
 
 from curve_core.lab.dataset import SequenceTensors
 from curve_core.lab.metrics import uncertainty_by_correctness
+from curve_core.lab.results import EvaluationReport
 from curve_core.lab.train import predict
 from curve_core.model.curve import CurveModel
 
@@ -101,20 +102,20 @@ def plot_uncertainty(splits: dict[str, dict[str, np.ndarray]], title: str, path:
 
 
 def plot_report(
-    results: dict[str, Any],
+    results: EvaluationReport,
     out: Path,
     uncertainty: dict[str, dict[str, np.ndarray]] | None = None,
     model_name: str = "",
 ) -> list[Path]:
     """Write every plot the report (and optionally a checkpoint's uncertainties) supports."""
     out.mkdir(parents=True, exist_ok=True)
-    protocol = results["protocol"]
+    protocol = results.protocol
     written = []
     for key, column, metrics, xlabel, title in TABLE_PLOTS:
-        if results.get(key):
+        if getattr(results, key):
             title = f"{title} ({protocol} protocol)"
             path = out / f"{key}.png"
-            written.append(plot_table(results[key], column, metrics, xlabel, title, path))
+            written.append(plot_table(getattr(results, key), column, metrics, xlabel, title, path))
     if uncertainty is not None:
         title = f"Uncertainty of correct vs wrong predictions: {model_name} ({protocol} protocol)"
         written.append(plot_uncertainty(uncertainty, title, out / "uncertainty.png"))
@@ -129,13 +130,11 @@ def plot_command(report: Path, out: Path, checkpoint: Path | None = None) -> lis
     from curve_core.checkpoint import load_checkpoint
     from curve_core.lab.experiments import ProtocolSizes, build_benchmark
 
-    results = json.loads(report.read_text())
+    results = EvaluationReport.from_dict(json.loads(report.read_text()))
     uncertainty, name = None, ""
     if checkpoint is not None:
         loaded = load_checkpoint(checkpoint)
-        bench = build_benchmark(
-            results["protocol"], loaded.config, ProtocolSizes(**results["sizes"])
-        )
+        bench = build_benchmark(results.protocol, loaded.config, ProtocolSizes(**results.sizes))
         uncertainty = {
             "in-distribution (source test)": prediction_uncertainties(loaded.model, bench.test),
             "zero-shot (shifted)": prediction_uncertainties(loaded.model, bench.shifted),

@@ -6,6 +6,8 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+from curve_core.lab.results import VariantSummary
+
 MAIN_COLUMNS = ("acc", "auc", "mcc")
 GRAPH_COLUMNS = ("avg_degree", "avg_edges", "std_edges")
 PERCENT = {"acc", "auc", "mcc"}
@@ -32,14 +34,14 @@ def table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     return "\n".join(lines)
 
 
-def main_table(summary: dict[str, Any], variants: Sequence[str]) -> str:
+def main_table(summary: dict[str, VariantSummary], variants: Sequence[str]) -> str:
     header = ["Method", *(f"ID {c}" for c in MAIN_COLUMNS), *(f"OOD {c}" for c in MAIN_COLUMNS)]
     header += ["Avg Deg", "Avg Edges", "Std Edges"]
     rows = []
     for name in variants:
         if name not in summary:
             continue
-        test, shifted = summary[name]["test"], summary[name]["shifted"]
+        test, shifted = summary[name].test, summary[name].shifted
         rows.append(
             [name]
             + [cell(test[c], c) for c in MAIN_COLUMNS]
@@ -49,23 +51,23 @@ def main_table(summary: dict[str, Any], variants: Sequence[str]) -> str:
     return table(header, rows)
 
 
-def ablation_table(summary: dict[str, Any], variants: Sequence[str]) -> str:
+def ablation_table(summary: dict[str, VariantSummary], variants: Sequence[str]) -> str:
     rows = []
     for name in variants:
         if name not in summary:
             continue
-        test, shifted = summary[name]["test"], summary[name]["shifted"]
+        test, shifted = summary[name].test, summary[name].shifted
         risk = [" / ".join(cell(split[k], k) for k in MAIN_COLUMNS) for split in (test, shifted)]
         rows.append([name, *risk, cell(test["avg_degree"])])
     return table(["Variant", "ID Acc / AUC / MCC", "OOD Acc / AUC / MCC", "Avg Deg"], rows)
 
 
-def separation_table(summary: dict[str, Any], variants: Sequence[str]) -> str:
+def separation_table(summary: dict[str, VariantSummary], variants: Sequence[str]) -> str:
     rows = []
     for name in variants:
-        if name not in summary or "separation" not in summary[name]:
+        if name not in summary:
             continue
-        sep = summary[name]["separation"]
+        sep = summary[name].separation
         rows.append(
             [name]
             + [cell(sep[split][k]) for split in ("test", "shifted") for k in ("mu_cor", "mu_wro")]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -10,6 +11,7 @@ from curve_core.checkpoint import load_checkpoint
 from curve_core.lab.evaluation import CI_CHECK_SET, ci_check
 from curve_core.lab.experiments import ProtocolSizes
 from curve_core.lab.pipeline import EvaluateJob, TrainJob, evaluate, merge_reports, train_shipped
+from curve_core.lab.results import EvaluationReport
 from curve_core.lab.train import TrainConfig
 
 REPO = Path(__file__).resolve().parents[3]
@@ -77,17 +79,22 @@ def test_evaluate_per_seed_parts_merge_into_mean_tables(tmp_path: Path) -> None:
 
     parts = [part(0), part(1)]
     merged = merge_reports(parts, tmp_path / "merged", checkpoint=None)
-    runs = [r for r in merged["runs"] if r["variant"] == "curve"]
-    assert [r["seed"] for r in runs] == [0, 1]
+    runs = [r for r in merged.runs if r.variant == "curve"]
+    assert [r.seed for r in runs] == [0, 1]
     # noise and adaptation are per run (curve only here) and averaged over the merged seeds
-    assert set(merged["noise"]) == {"curve"} and set(merged["adaptation"]) == {"curve"}
+    assert set(merged.noise) == {"curve"} and set(merged.adaptation) == {"curve"}
     for key, column in (("noise", "sigma"), ("adaptation", "fraction")):
-        for i, row in enumerate(merged[key]["curve"]):
-            values = [r[key][i]["auc"] for r in runs]
-            assert row[column] == runs[0][key][i][column]
+        for i, row in enumerate(getattr(merged, key)["curve"]):
+            values = [getattr(r, key)[i]["auc"] for r in runs]
+            assert row[column] == getattr(runs[0], key)[i][column]
             assert row["auc"]["mean"] == pytest.approx(sum(values) / 2)
             assert row["auc"]["n"] == 2
-    auc = merged["summary"]["curve"]["test"]["auc"]
-    assert auc["mean"] == pytest.approx((runs[0]["test"]["auc"] + runs[1]["test"]["auc"]) / 2)
+    auc = merged.summary["curve"].test["auc"]
+    assert auc["mean"] == pytest.approx((runs[0].test["auc"] + runs[1].test["auc"]) / 2)
+    # the merged file reads back to the same runs (unknown keys kept), summaries rebuilt
+    again = EvaluationReport.from_dict(
+        json.loads((tmp_path / "merged" / "evaluation.json").read_text())
+    )
+    assert [r.to_dict() for r in again.runs] == [r.to_dict() for r in merged.runs]
     markdown = (tmp_path / "merged" / "evaluation.md").read_text()
     assert "## Noise robustness" in markdown and "## Low-data adaptation" in markdown

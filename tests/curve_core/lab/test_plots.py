@@ -12,6 +12,7 @@ from curve_core.checkpoint import save_checkpoint
 from curve_core.cli import main
 from curve_core.lab.metrics import uncertainty_by_correctness, uncertainty_separation
 from curve_core.lab.plots import plot_report
+from curve_core.lab.results import EvaluationReport
 from curve_core.model.curve import CurveModel
 from tests.factories import tiny_config
 
@@ -42,11 +43,14 @@ def test_uncertainty_split_follows_the_threshold() -> None:
 
 
 def test_plot_report_writes_one_png_per_table(tmp_path: Path) -> None:
-    results = {
-        "protocol": "paper",
-        "noise": {"curve": _table("sigma", [0.0, 0.1]), "rs2g_0.25": _table("sigma", [0.0, 0.1])},
-        "adaptation": {"curve": _table("fraction", [0.0, 0.01, 1.0])},
-    }
+    results = EvaluationReport(
+        protocol="paper",
+        benchmark={},
+        train_config={},
+        sizes={},
+        noise={"curve": _table("sigma", [0.0, 0.1]), "rs2g_0.25": _table("sigma", [0.0, 0.1])},
+        adaptation={"curve": _table("fraction", [0.0, 0.01, 1.0])},
+    )
     rng = np.random.default_rng(0)
     uncertainty = {
         split: {"correct": rng.uniform(0.1, 0.4, 50), "wrong": rng.uniform(0.3, 0.6, 9)}
@@ -56,14 +60,18 @@ def test_plot_report_writes_one_png_per_table(tmp_path: Path) -> None:
     assert [p.name for p in written] == ["noise.png", "adaptation.png", "uncertainty.png"]
     assert all(_is_png(p) for p in written)
     # a report without those tables and no checkpoint plots nothing
-    assert plot_report({"protocol": "paper"}, tmp_path / "none") == []
+    empty = EvaluationReport(protocol="paper", benchmark={}, train_config={}, sizes={})
+    assert plot_report(empty, tmp_path / "none") == []
 
 
 def test_curve_plot_command_plots_a_checkpoint_on_the_reports_benchmark(tmp_path: Path) -> None:
     save_checkpoint(CurveModel(tiny_config()).eval(), tmp_path / "tiny")
     report = {
         "protocol": "paper",
+        "benchmark": {},
+        "train_config": {},
         "sizes": {"source": 20, "shifted": 8, "windows_per_episode": 1, "data_seed": 0},
+        "runs": [],
         "noise": {"curve": _table("sigma", [0.0, 0.05])},
     }
     (tmp_path / "evaluation.json").write_text(json.dumps(report))
