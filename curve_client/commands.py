@@ -1,4 +1,4 @@
-"""The clients' ``curve`` subcommands: ``replay``."""
+"""The clients' ``curve`` subcommands: ``replay`` and ``loadtest``."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from curve_core.cli.command import Command
+from curve_core.cli.dataclass_flags import add_fields, from_args
 
 log = logging.getLogger(__name__)
 
@@ -56,3 +57,48 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 replay = Command("replay", "replay a sequence against a running server", _replay_arguments, _replay)
+
+
+LOAD_FIELDS = (
+    "url", "sessions", "frames", "detections", "rate", "processes", "include_graph",
+    "timeout_s", "seed", "prefix",
+)  # fmt: skip
+LOAD_HELPS = {
+    "url": "server base URL (loopback only: the load is real)",
+    "sessions": "concurrent sessions, each a stream of frames posted in order",
+    "frames": "frames each session posts",
+    "detections": "detections per frame",
+    "rate": "total frames/s, open loop (latency from the scheduled send); unset: closed loop",
+    "processes": "client processes (one httpx process tops out near 500-600 requests/s)",
+    "include_graph": "ask for the graph in every answer",
+    "timeout_s": "seconds per request",
+    "seed": "payload seed (and part of the session ids)",
+    "prefix": "session id prefix",
+}
+
+
+def _loadtest_arguments(parser: argparse.ArgumentParser) -> None:
+    from curve_client.loadtest import LoadConfig
+
+    add_fields(parser, LoadConfig, LOAD_FIELDS, LOAD_HELPS)
+    parser.add_argument("--server-pid", type=int, action="append", default=[],
+                        help="a server process to charge CPU to (repeatable)")  # fmt: skip
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+
+def _loadtest(args: argparse.Namespace) -> int:
+    import json
+
+    from curve_client.loadtest import LoadConfig, report_lines, run
+
+    config = from_args(LoadConfig, args, LOAD_FIELDS)
+    summary = run(config, server_pids=args.server_pid or None, quiet=args.json)
+    text = json.dumps(summary, indent=1) if args.json else "\n".join(report_lines(summary))
+    sys.stdout.write(text + "\n")
+    return 0 if summary["ok"] else 1
+
+
+loadtest = Command(
+    "loadtest", "load a running server with many sessions (httpx, several processes)",
+    _loadtest_arguments, _loadtest,
+)  # fmt: skip

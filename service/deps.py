@@ -1,4 +1,8 @@
-"""Dependencies, defined once and used through ``Annotated`` aliases."""
+"""Dependencies, defined once and used through ``Annotated`` aliases.
+
+Every dependency is ``async def``: FastAPI runs a plain ``def`` dependency in its thread pool,
+a thread hand-off per request each (measured: the largest item of the per-frame profile).
+"""
 
 from __future__ import annotations
 
@@ -11,29 +15,36 @@ from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBea
 from service.engine import Engine
 from service.errors import Forbidden, NotReady, Unauthorized
 from service.metrics import ServiceMetrics
-from service.settings import Settings, get_settings
+from service.settings import Settings
 from service.store.base import SessionStore
 
 SESSION_ID_PATTERN = r"^[A-Za-z0-9._:-]{1,128}$"
 
+
+async def get_settings(request: Request) -> Settings:
+    """The app's settings (``create_app``'s argument, else the environment's); tests may
+    override this dependency."""
+    return request.app.state.settings
+
+
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 
 
-def get_engine(request: Request) -> Engine:
+async def get_engine(request: Request) -> Engine:
     engine: Engine | None = getattr(request.app.state, "engine", None)
     if engine is None or not engine.running:
         raise NotReady("the model is not loaded")
     return engine
 
 
-def get_store(request: Request) -> SessionStore:
+async def get_store(request: Request) -> SessionStore:
     store: SessionStore | None = getattr(request.app.state, "store", None)
     if store is None:
         raise NotReady("the session store is not open")
     return store
 
 
-def get_metrics(request: Request) -> ServiceMetrics:
+async def get_metrics(request: Request) -> ServiceMetrics:
     return request.app.state.metrics
 
 

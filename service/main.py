@@ -136,7 +136,6 @@ def create_app(
     app.openapi = _problem_only_openapi(app)  # type: ignore[method-assign]
     app.state.settings, app.state.metrics = settings, metrics
     app.state.engine = app.state.store = None
-    app.dependency_overrides[get_settings] = lambda: settings
     install_error_handlers(app)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     app.add_middleware(MetricsMiddleware, metrics=metrics)  # outermost: sees every answer

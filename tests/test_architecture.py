@@ -13,7 +13,9 @@ import pytest
 from curve_core.cli import build_parser, discover
 
 ROOT = Path(__file__).resolve().parents[1]
-COMMANDS = {"serve", "train", "evaluate", "report", "plot", "replay", "sim", "bench", "openapi"}
+COMMANDS = {
+    "serve", "train", "evaluate", "report", "plot", "replay", "loadtest", "sim", "bench", "openapi"
+}  # fmt: skip
 
 
 def _python(code: str) -> str:

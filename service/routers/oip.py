@@ -7,6 +7,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 
 from service.deps import EngineDep
+from service.engine import Engine
 from service.errors import ModelNotFound, NotReady
 from service.routers.health import readiness_checks
 from service.routers.responses import AUTH, problems
@@ -47,7 +48,7 @@ async def server_ready(request: Request) -> ServerReady:
     return ServerReady(ready=True)
 
 
-def _check_model(engine: EngineDep, name: str, version: str | None) -> None:
+def _check_model(engine: Engine, name: str, version: str | None) -> None:
     if name != engine.name or version not in (None, engine.version):
         raise ModelNotFound(
             f"this server serves {engine.name} version {engine.version}, "
@@ -55,7 +56,7 @@ def _check_model(engine: EngineDep, name: str, version: str | None) -> None:
         )
 
 
-def _metadata(engine: EngineDep) -> ModelMetadata:
+def _metadata(engine: Engine) -> ModelMetadata:
     t, d = engine.window, engine.config.feature_dim
     return ModelMetadata(
         name=engine.name,

@@ -124,7 +124,14 @@ def test_stateless_predict_equals_the_sessions_prediction(client: TestClient, le
     assert body["window"] == {"capacity": WINDOW, "frames": length, "complete": length == WINDOW}
     session_graph = client.get(f"/v1/sessions/p{length}/graph").json()
     assert body["stats"] == pytest.approx(session_graph["stats"])
-    assert [f["edges"] for f in body["frames"]] == [f["edges"] for f in session_graph["frames"]]
+    # The same edges and types; their floats agree to rounding (stateless frames are encoded
+    # padded together, a session's one by one, and sums over padded axes round differently).
+    for stateless, session in zip(body["frames"], session_graph["frames"], strict=True):
+        key = [(e["source"], e["target"], e["type"]) for e in stateless["edges"]]
+        assert key == [(e["source"], e["target"], e["type"]) for e in session["edges"]]
+        for name in ("score", "sigma", "weight"):
+            got = [e[name] for e in stateless["edges"]]
+            assert got == pytest.approx([e[name] for e in session["edges"]], rel=1e-5, abs=1e-6)
 
 
 def test_out_of_order_frame_is_409_and_changes_nothing(client: TestClient) -> None:
