@@ -19,7 +19,9 @@ class DriftMonitor:
 
     ``curve_uncertainty_drift_detected`` is 1 while PSI or KS is above its threshold, once at
     least ``min_samples`` values were seen; without a reference (an old checkpoint) the gauges
-    stay at 0.
+    stay at 0. The statistics are recomputed every ``refresh_every`` values and at every
+    ``/metrics`` scrape (:meth:`refresh`), not per prediction: over a 500-value window they cost
+    about as much as a model step.
 
     Args:
         reference (dict, optional): :func:`curve_core.drift.summarise` of the reference
@@ -29,6 +31,7 @@ class DriftMonitor:
         min_samples (int): values needed before drift is evaluated.
         psi_threshold (float): PSI above which drift is flagged.
         ks_threshold (float): KS distance above which drift is flagged.
+        refresh_every (int): values between two recomputations (default: 25).
     """
 
     def __init__(
@@ -40,19 +43,28 @@ class DriftMonitor:
         min_samples: int,
         psi_threshold: float,
         ks_threshold: float,
+        refresh_every: int = 25,
     ) -> None:
         self.reference, self.metrics = reference, metrics
         self.min_samples = min(min_samples, window)
         self.psi_threshold, self.ks_threshold = psi_threshold, ks_threshold
         self.values: deque[float] = deque(maxlen=window)
+        self.refresh_every, self._unrefreshed = max(1, refresh_every), 0
         self.psi = self.ks = 0.0
         self.detected = False
         if reference is None:
             log.warning("checkpoint has no uncertainty reference; drift is not monitored")
 
     def observe(self, uncertainty: float) -> None:
-        """Add one prediction's uncertainty and refresh the gauges."""
+        """Add one prediction's uncertainty (the gauges follow every ``refresh_every`` values)."""
         self.values.append(float(uncertainty))
+        self._unrefreshed += 1
+        if self._unrefreshed >= self.refresh_every:
+            self.refresh()
+
+    def refresh(self) -> None:
+        """Recompute PSI and KS over the window and set the gauges."""
+        self._unrefreshed = 0
         if self.reference is None or len(self.values) < self.min_samples:
             return
         recent = np.fromiter(self.values, dtype=np.float64, count=len(self.values))

@@ -14,6 +14,10 @@ import numpy as np
 
 from curve_core.graph import EDGE_DTYPE, NODE_DTYPE
 
+# The record (slots) and its three arrays, each a read-only view of an owning array: CPython
+# and numpy headers, not data (sys.getsizeof: 56 + 6 x 112 bytes on this build, rounded up).
+FRAME_OVERHEAD_BYTES = 768
+
 
 def _frozen(values: Any, dtype: Any) -> np.ndarray:
     """A read-only view (no copy when ``values`` already has the dtype)."""
@@ -22,7 +26,7 @@ def _frozen(values: Any, dtype: Any) -> np.ndarray:
     return block
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class GraphFrame:
     """One frame the model processed.
 
@@ -47,5 +51,6 @@ class GraphFrame:
 
     @property
     def nbytes(self) -> int:
-        """Bytes held by the frame's blocks."""
-        return self.nodes.nbytes + self.edges.nbytes + self.embedding.nbytes
+        """Bytes of the frame's blocks plus an estimate of its Python objects' headers."""
+        blocks = self.nodes.nbytes + self.edges.nbytes + self.embedding.nbytes
+        return blocks + FRAME_OVERHEAD_BYTES

@@ -49,6 +49,12 @@ class Settings(BaseSettings):
         description="a session posted to more recently is never evicted for capacity; "
         "a new session then gets 503",
     )
+    max_session_bytes: int = Field(
+        256 * 2**20,
+        ge=0,
+        description="memory budget of all sessions' records, bytes (frames' node, edge and "
+        "embedding blocks); over it the least recently used idle session is evicted; 0: none",
+    )
     session_max_pending: int = Field(
         8, ge=1, description="requests that may wait for one session; beyond: 429"
     )

@@ -21,4 +21,7 @@ async def metrics(request: Request, registry: MetricsDep) -> Response:
     if store is not None:  # refresh at scrape time: expire idle sessions, count the rest
         await store.sweep()
         registry.sessions_active.set(await store.count())
+    engine = getattr(request.app.state, "engine", None)
+    if engine is not None:
+        engine.monitor.drift.refresh()
     return Response(generate_latest(registry.registry), media_type=CONTENT_TYPE_LATEST)

@@ -26,6 +26,7 @@ def create_store(
         max_sessions=settings.max_sessions,
         min_idle_s=settings.session_min_idle_s,
         max_pending=settings.session_max_pending,
+        max_bytes=settings.max_session_bytes or None,
         retry_after_s=settings.retry_after_s,
         on_evict=on_evict,
         clock=clock,

@@ -36,6 +36,11 @@ class SessionState:
     updated_at: float
 
     @property
+    def nbytes(self) -> int:
+        """Bytes of the session's records (what a store's byte budget counts)."""
+        return sum(f.nbytes for f in self.frames)
+
+    @property
     def last_frame_index(self) -> int:
         return self.frames[-1].frame_index
 

@@ -31,6 +31,8 @@ class MemoryStore(SessionStore):
             (reason ``capacity``) that is idle for ``min_idle_s`` and not locked.
         min_idle_s (float): a session posted to more recently is never evicted for capacity.
         max_pending (int): requests that may wait for one session's lock.
+        max_bytes (int, optional): budget for the sessions' records (``SessionState.nbytes``);
+            over it, least recently used idle sessions are evicted (reason ``capacity``).
         retry_after_s (int): ``Retry-After`` of the 429/503 refusals.
         on_evict (Callable[[str], None], optional): called with the reason of each eviction.
         clock (Callable[[], float], optional): monotonic seconds (default: ``time.monotonic``).
@@ -43,6 +45,7 @@ class MemoryStore(SessionStore):
         max_sessions: int,
         min_idle_s: float = 0.0,
         max_pending: int = 8,
+        max_bytes: int | None = None,
         retry_after_s: int = 1,
         on_evict: EvictionHook | None = None,
         clock: Callable[[], float] | None = None,
@@ -51,6 +54,8 @@ class MemoryStore(SessionStore):
             raise ValueError("ttl_s must be > 0, max_sessions and max_pending >= 1")
         self.ttl_s, self.max_sessions, self.min_idle_s = ttl_s, max_sessions, min_idle_s
         self.max_pending, self.retry_after_s = max_pending, retry_after_s
+        self.max_bytes = max_bytes
+        self.nbytes = 0  # sum of the stored states' ``nbytes``
         self._on_evict = on_evict or (lambda reason: None)
         self._clock = clock or time.monotonic
         self._sessions: OrderedDict[str, SessionState] = OrderedDict()
@@ -87,7 +92,7 @@ class MemoryStore(SessionStore):
         return now - state.updated_at > self.ttl_s
 
     def _evict(self, session_id: str, reason: str) -> None:
-        del self._sessions[session_id]
+        self.nbytes -= self._sessions.pop(session_id).nbytes
         log.info("evicted session %r (%s)", session_id, reason)
         self._on_evict(reason)
 
@@ -98,24 +103,37 @@ class MemoryStore(SessionStore):
             return None
         return state
 
+    def _over_budget(self, adding: bool = False) -> bool:
+        """Over capacity (or, ``adding`` a session, at it): by count or by bytes."""
+        if len(self._sessions) + adding > self.max_sessions:
+            return True
+        if self.max_bytes is None:
+            return False
+        return self.nbytes >= self.max_bytes if adding else self.nbytes > self.max_bytes
+
     async def put(self, state: SessionState) -> None:
+        previous = self._sessions.get(state.session_id)
+        self.nbytes += state.nbytes - (previous.nbytes if previous is not None else 0)
         self._sessions[state.session_id] = state
         self._sessions.move_to_end(state.session_id)
         # reserve() made room before inference; concurrent new sessions can still overshoot.
-        while len(self._sessions) > self.max_sessions:
+        while self._over_budget():
             victim = next((s for s in self._sessions if not self._locked(s)), None)
             if victim is None or victim == state.session_id:
                 break
             self._evict(victim, "capacity")
 
     async def delete(self, session_id: str) -> bool:
-        return self._sessions.pop(session_id, None) is not None
+        state = self._sessions.pop(session_id, None)
+        if state is not None:
+            self.nbytes -= state.nbytes
+        return state is not None
 
     async def reserve(self, session_id: str) -> None:
         if session_id in self._sessions:
             return
         await self.sweep()
-        if len(self._sessions) < self.max_sessions:
+        if not self._over_budget(adding=True):
             return
         now = self.now()
         for candidate, state in self._sessions.items():  # least recently posted first

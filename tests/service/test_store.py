@@ -142,3 +142,25 @@ async def test_lock_serialises_and_bounds_waiters() -> None:
     await asyncio.gather(t1, t2)
     assert order == ["1+", "1-", "2+", "2-"]
     assert store._locks == {}  # no entry left behind
+
+
+@pytest.mark.anyio
+async def test_byte_budget_evicts_the_least_recently_used_and_tracks_bytes() -> None:
+    clock, evicted = FakeClock(), []
+    per_session = state("x", 3).nbytes
+    store = MemoryStore(
+        ttl_s=100, max_sessions=100, min_idle_s=3, max_bytes=2 * per_session,
+        on_evict=evicted.append, clock=clock,
+    )  # fmt: skip
+    await store.put(state("a", 3, clock()))
+    clock.advance(2)
+    await store.put(state("b", 3, clock()))
+    assert store.nbytes == 2 * per_session and evicted == []
+    clock.advance(2)
+    await store.reserve("c")  # the budget is full: a, idle longest, goes
+    assert evicted == ["capacity"] and await store.get("a") is None
+    await store.put(state("c", 3, clock()))
+    assert store.nbytes == 2 * per_session
+    with pytest.raises(SessionCapacityExceeded):
+        await store.reserve("d")  # b (idle 2 s) and c (0 s) are both live
+    assert await store.delete("c") and store.nbytes == per_session
