@@ -11,7 +11,7 @@ SUPPORTED_PYTHON := 3.11
 TORCH_INDEX ?=
 PIP := $(BIN)/python -m pip install --quiet $(if $(TORCH_INDEX),--extra-index-url $(TORCH_INDEX))
 
-.PHONY: serve test lint check-python install install-serve bench-model openapi docs lock clean
+.PHONY: serve test lint check-python install install-serve bench bench-model openapi docs lock clean
 
 $(BIN)/python:
 	@$(PYTHON) -c 'import sys; v = "%d.%d" % sys.version_info[:2]; sys.exit(None if v == "$(SUPPORTED_PYTHON)" else "Python $(SUPPORTED_PYTHON) is required; $(PYTHON) is " + v)'
@@ -49,6 +49,11 @@ lint: $(VENV)/.dev
 test: check-python lint
 	$(BIN)/python -m pytest
 
+# Echo ceiling, the service with and without batching, the naive baseline, model work and the
+# memory of 10,000 sessions, in one run; rewrites the figures in BENCHMARKS.md (about 5 minutes).
+bench: $(VENV)/.dev
+	$(BIN)/python -m curve_client.benchmark --out BENCHMARKS.md --json .bench.json
+
 bench-model: $(VENV)/.dev
 	$(BIN)/curve bench model-latency
 
@@ -65,4 +70,4 @@ lock:
 	PYTHON=$(PYTHON) TORCH_INDEX=$(TORCH_INDEX) sh requirements/lock.sh
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache .import_linter_cache
+	rm -rf $(VENV) .pytest_cache .ruff_cache .import_linter_cache .bench.json

@@ -26,8 +26,9 @@ from typing import Any
 import httpx
 import numpy as np
 
+from curve_core.frame_json import synthetic_frame
+
 FRAMES_ROUTE = "/v1/sessions/{session_id}/frames"
-CATEGORIES = ("car", "car", "car", "moto", "bicycle", "ped", "light", "sign")
 
 
 @dataclass(frozen=True)
@@ -56,25 +57,6 @@ class LoadResult:
     finished: float = 0.0
 
 
-def frame_body(rng: np.random.Generator, index: int, detections: int) -> dict[str, Any]:
-    """A plausible 1280x720 detector frame with ``detections`` boxes inside the image."""
-    w = rng.uniform(20, 300, detections)
-    h = rng.uniform(20, 200, detections)
-    x = rng.uniform(0, 1280 - w)
-    y = rng.uniform(200, 720 - h)
-    cats = rng.choice(CATEGORIES, detections)
-    return {
-        "frame_index": index,
-        "timestamp": index / 10,
-        "image": {"width": 1280, "height": 720},
-        "detections": [
-            {"category": str(c), "bbox": [float(a), float(b), float(a + dw), float(b + dh)],
-             "track_id": k, "score": 0.9}
-            for k, (c, a, b, dw, dh) in enumerate(zip(cats, x, y, w, h, strict=True))
-        ],
-    }  # fmt: skip
-
-
 async def _session(
     client: httpx.AsyncClient,
     config: LoadConfig,
@@ -87,7 +69,7 @@ async def _session(
     session_id = f"{config.prefix}-{config.seed}-{session}"
     path = f"/v1/sessions/{session_id}/frames"
     params = {} if config.include_graph else {"include_graph": "false"}
-    bodies = [frame_body(rng, i, config.detections) for i in range(config.frames)]
+    bodies = [synthetic_frame(rng, i, config.detections) for i in range(config.frames)]
     period = config.sessions / config.rate if config.rate else 0.0
     for i, body in enumerate(bodies):
         scheduled = start_at + i * period

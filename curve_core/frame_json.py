@@ -9,7 +9,11 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from curve_core.features import Detection, Frame
+
+SYNTHETIC_CATEGORIES = ("car", "car", "car", "moto", "bicycle", "ped", "light", "sign")
 
 
 def frame_to_json(frame: Frame) -> dict[str, Any]:
@@ -42,3 +46,23 @@ def frame_from_json(data: dict[str, Any]) -> Frame:
         frame_index=int(data["frame_index"]),
         timestamp=data.get("timestamp"),
     )
+
+
+def synthetic_frame(rng: np.random.Generator, index: int, detections: int) -> dict[str, Any]:
+    """A plausible 1280x720 detector frame (JSON form) with ``detections`` boxes inside the
+    image, below the horizon: the payload of load tests and benchmarks."""
+    w = rng.uniform(20, 300, detections)
+    h = rng.uniform(20, 200, detections)
+    x = rng.uniform(0, 1280 - w)
+    y = rng.uniform(200, 720 - h)
+    cats = rng.choice(SYNTHETIC_CATEGORIES, detections)
+    return {
+        "frame_index": index,
+        "timestamp": index / 10,
+        "image": {"width": 1280, "height": 720},
+        "detections": [
+            {"category": str(c), "bbox": [float(a), float(b), float(a + dw), float(b + dh)],
+             "track_id": k, "score": 0.9}
+            for k, (c, a, b, dw, dh) in enumerate(zip(cats, x, y, w, h, strict=True))
+        ],
+    }  # fmt: skip

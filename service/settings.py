@@ -76,10 +76,13 @@ class Settings(BaseSettings):
     queue_max_size: int = Field(64, ge=1, description="inference jobs that may wait; beyond: 503")
     inference_timeout_s: float = Field(10.0, gt=0, description="queue + compute limit; beyond: 503")
     batch_max_size: int = Field(
-        1, ge=1, description="cross-session batching: jobs per model call (1: none)"
+        8,
+        ge=1,
+        description="cross-session batching: most jobs per model call (1: none); a batch takes "
+        "what waits in the queue, so an idle server still answers each frame alone",
     )
     batch_max_wait_ms: float = Field(
-        0.0, ge=0, description="how long the worker waits to fill a batch"
+        0.0, ge=0, description="how long the worker waits to fill a batch (0: never waits)"
     )
     retry_after_s: int = Field(1, ge=1, description="`Retry-After` of 429/503 answers")
 
@@ -100,6 +103,11 @@ class Settings(BaseSettings):
     )
 
     log_level: str = Field("info", description="uvicorn and service log level")
+    access_log: bool = Field(
+        False,
+        description="uvicorn's per-request access log (off: `curve_http_request_duration_seconds` "
+        "counts every request, and the log line costs CPU on every frame)",
+    )
 
     @field_validator("api_keys", mode="before")
     @classmethod

@@ -32,7 +32,7 @@ class WorkerLimits:
     """Queue, batching and deadline knobs (the ``CURVE_*`` settings of the same names)."""
 
     queue_max_size: int = 64
-    batch_max_size: int = 1
+    batch_max_size: int = 8
     batch_max_wait_ms: float = 0.0
     inference_timeout_s: float = 10.0
     retry_after_s: int = 1

@@ -1,0 +1,281 @@
+"""``make bench``: the service against its ceiling and its naive baseline, in one run.
+
+    python -m curve_client.benchmark --out BENCHMARKS.md
+
+Starts each server on a free loopback port in its own process, loads it with the same
+``curve loadtest`` client and payloads, and charges it the CPU its process used over the run
+(``/proc``, so the client's own CPU does not count):
+
+(a) ``echo``: the same request parsing and response shape, no model (the framework ceiling);
+(b) the service with its default cross-session batching;
+(c) the service without batching (``CURVE_BATCH_MAX_SIZE=1``);
+(d) ``naive``: a plain FastAPI handler that recomputes the whole window, no cache;
+then (b) open loop at half its saturating rate (the latency target), (e) model work per frame,
+incremental vs a full-window recompute, and (f) memory of 10,000 sessions with full windows.
+
+The figures replace the section between the ``bench`` markers of ``--out``; the rest of the file
+(the profile notes) is kept.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+from curve_client.loadtest import LoadConfig, run
+
+START, END = "<!-- bench:start -->", "<!-- bench:end -->"
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextmanager
+def server(kind: str, **env: str) -> Iterator[tuple[str, int]]:
+    """Start ``kind`` (``echo``, ``naive`` or ``service``); yield its URL and PID."""
+    port = _free_port()
+    environ = {k: v for k, v in os.environ.items() if not k.startswith("CURVE_")}
+    environ.update(CURVE_LOG_LEVEL="warning", **env)
+    uvicorn = [sys.executable, "-m", "uvicorn", "--host", "127.0.0.1", "--port", str(port),
+               "--log-level", "warning", "--no-access-log"]  # fmt: skip
+    command = {
+        "echo": [*uvicorn, "service.bench.echo_app:app"],
+        "naive": [*uvicorn, "service.bench.naive_app:app"],
+        "service": [sys.executable, "-m", "curve_core.cli", "serve", "--port", str(port)],
+    }[kind]
+    process = subprocess.Popen(command, env=environ, cwd=ROOT, stdout=subprocess.DEVNULL)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 120
+        while True:
+            if process.poll() is not None:
+                raise RuntimeError(f"{kind} server exited with {process.returncode}")
+            try:
+                if httpx.get(f"{url}/health/ready", timeout=1).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"{kind} server not ready after 120 s")
+            time.sleep(0.2)
+        yield url, process.pid
+    finally:
+        process.send_signal(signal.SIGTERM)
+        try:
+            process.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+def closed_loop(kind: str, load: LoadConfig, **env: str) -> dict[str, Any]:
+    with server(kind, **env) as (url, pid):
+        run(replace(load, url=url, frames=3, prefix="warm"), quiet=True)  # first requests warm up
+        return run(replace(load, url=url), server_pids=[pid], quiet=True)
+
+
+def open_loop(rate: float, load: LoadConfig) -> dict[str, Any]:
+    with server("service") as (url, pid):
+        run(replace(load, url=url, frames=3, prefix="warm"), quiet=True)
+        return run(replace(load, url=url, rate=rate), server_pids=[pid], quiet=True)
+
+
+def model_work(repeats: int = 200) -> dict[str, float]:
+    """Median ms of one new frame (encode it, temporal over the window) vs a full recompute."""
+    import statistics
+
+    import numpy as np
+    import torch
+
+    from curve_core.batching import pad_features
+    from curve_core.checkpoint import load_checkpoint
+    from curve_core.features import Frame, frame_features
+    from curve_core.frame_json import frame_from_json, synthetic_frame
+
+    torch.set_num_threads(1)
+    checkpoint = load_checkpoint(ROOT / "weights" / "curve-v1")
+    model, t = checkpoint.model.eval(), checkpoint.config.window
+    rng = np.random.default_rng(0)
+    frames: list[Frame] = [frame_from_json(synthetic_frame(rng, i, 10)) for i in range(t)]
+    feats = [frame_features(f, checkpoint.config.anchors) for f in frames]
+    history = torch.randn(1, t, model.embedding_dim)
+    mask = torch.ones(1, t, dtype=torch.bool)
+
+    def incremental() -> None:
+        x, m = pad_features(feats[-1:])
+        history[0, -1] = model.encode_frames(x, m).embedding[0]
+        model.temporal(history, mask)
+
+    def full() -> None:
+        x, m = pad_features(feats)
+        model(x[None], m[None], mask)
+
+    def median_ms(fn: Any) -> float:
+        samples = []
+        with torch.inference_mode():
+            for _ in range(20):
+                fn()
+            for _ in range(repeats):
+                start = time.perf_counter()
+                fn()
+                samples.append(time.perf_counter() - start)
+        return statistics.median(samples) * 1e3
+
+    inc, whole = median_ms(incremental), median_ms(full)
+    return {"incremental_ms": round(inc, 3), "full_window_ms": round(whole, 3),
+            "ratio": round(whole / inc, 2)}  # fmt: skip
+
+
+def session_memory(sessions: int) -> dict[str, Any]:
+    out = subprocess.run(
+        [sys.executable, "-m", "service.bench.session_memory", "--sessions", str(sessions)],
+        cwd=ROOT, capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def machine() -> str:
+    model = "unknown CPU"
+    with open("/proc/cpuinfo") as fh:
+        for line in fh:
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
+    return (f"{platform.machine()}, {os.cpu_count()} cores ({model}), Python "
+            f"{platform.python_version()}, load average at start {load}")  # fmt: skip
+
+
+def _row(name: str, s: dict[str, Any]) -> str:
+    lat, cpu = s["latency_ms"], s["server"].get("cpu_ms_per_frame", float("nan"))
+    errors = sum(s["errors"].values()) if s["errors"] else 0
+    return (f"| {name} | {s['throughput_fps']} | {cpu} | {lat['p50']} | {lat['p99']} | "
+            f"{lat['max']} | {errors} |")  # fmt: skip
+
+
+def markdown(results: dict[str, Any], command: str) -> str:
+    c = results["closed"]
+    echo, batched, single, naive = (c[k] for k in ("echo", "batched", "unbatched", "naive"))
+    cpu = {k: v["server"].get("cpu_ms_per_frame", float("nan")) for k, v in c.items()}
+    load = results["load"]
+    o, m, mem = results["open"], results["model"], results["memory"]
+    lines = [
+        START,
+        f"Measured by `{command}` on {results['machine']}, {results['date']}.",
+        "",
+        f"Closed loop: {load['sessions']} sessions x {load['frames']} frames, "
+        f"{load['detections']} detections each, `include_graph=false`, {load['processes']} "
+        "client processes (`curve loadtest`). Server CPU is the server process's own user + "
+        "system time over the run, per answered frame.",
+        "",
+        "| server | frames/s | server CPU ms/frame | p50 ms | p99 ms | max ms | errors |",
+        "|---|---|---|---|---|---|---|",
+        _row("(a) echo: same parsing and response, no model", echo),
+        _row("(b) service, batching on (default)", batched),
+        _row("(c) service, batching off", single),
+        _row("(d) naive: plain handler, full window, no cache", naive),
+        "",
+        f"- service (b) vs echo: CPU per frame {cpu['batched'] / cpu['echo']:.2f}x the echo's "
+        f"(target <= 2x), throughput {batched['throughput_fps'] / echo['throughput_fps']:.2f}x "
+        "(target >= 0.8x).",
+        f"- service (b) vs naive (d): throughput "
+        f"{batched['throughput_fps'] / naive['throughput_fps']:.2f}x, "
+        f"CPU per frame {cpu['batched'] / cpu['naive']:.2f}x.",
+        f"- open loop at {o['config']['rate']:g} frames/s (half of (b)'s closed-loop rate): "
+        f"p50 {o['latency_ms']['p50']} ms, p99 {o['latency_ms']['p99']} ms (target <= 50), "
+        f"max {o['latency_ms']['max']} ms, errors {o['errors'] or 'none'}; the server's "
+        f"histogram: p99 <= {o['server']['p99_ms_le']:g} ms.",
+        f"- model work per frame (shipped checkpoint, 10 detections, T = 10, 1 thread): "
+        f"incremental {m['incremental_ms']} ms, full-window recompute {m['full_window_ms']} ms, "
+        f"{m['ratio']}x (target >= 5x).",
+        f"- {mem['sessions']} sessions with full windows ({mem['frames_per_session']} frames of "
+        f"{mem['detections_per_frame']} detections, posted through the service's path): RSS "
+        f"growth {mem['rss_growth_mb']} MB ({mem['rss_per_session_kb']} KB a session; target "
+        f"<= 500 MB); the store's own count {mem['counted_mb']} MB.",
+        "",
+        "Raw figures: `--json`. The machine is shared: compare rows of one run, not runs.",
+        END,
+    ]
+    return "\n".join(lines)
+
+
+def batching_sweep(load: LoadConfig, sizes: list[int], waits: list[float]) -> str:
+    """Closed-loop throughput and server CPU per frame for each batch size and wait."""
+    rows = ["| batch max size | max wait ms | frames/s | server CPU ms/frame | p50 ms | p99 ms |",
+            "|---|---|---|---|---|---|"]  # fmt: skip
+    for size in sizes:
+        for wait in waits if size > 1 else [0.0]:
+            env = {"CURVE_BATCH_MAX_SIZE": str(size), "CURVE_BATCH_MAX_WAIT_MS": str(wait)}
+            s = closed_loop("service", load, **env)
+            lat, cpu = s["latency_ms"], s["server"]["cpu_ms_per_frame"]
+            rows.append(f"| {size} | {wait:g} | {s['throughput_fps']} | {cpu} | "
+                        f"{lat['p50']} | {lat['p99']} |")  # fmt: skip
+            sys.stderr.write(rows[-1] + "\n")
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=None, help="BENCHMARKS.md to update")
+    parser.add_argument("--json", type=Path, default=None, help="also write the raw figures")
+    parser.add_argument("--sessions", type=int, default=64, help="closed-loop sessions")
+    parser.add_argument("--frames", type=int, default=20, help="frames per session")
+    parser.add_argument("--memory-sessions", type=int, default=10_000)
+    parser.add_argument("--sweep", action="store_true",
+                        help="only sweep the batching settings (prints a table)")  # fmt: skip
+    args = parser.parse_args(argv)
+    load = LoadConfig(sessions=args.sessions, frames=args.frames, detections=10, processes=2)
+    if args.sweep:
+        sys.stdout.write(batching_sweep(load, [1, 4, 8, 16, 32], [0.0, 1.0, 2.0]) + "\n")
+        return 0
+    results: dict[str, Any] = {"machine": machine(), "date": time.strftime("%Y-%m-%d"),
+                               "load": asdict(load), "closed": {}}  # fmt: skip
+    runs = {
+        "echo": ("echo", {}),
+        "batched": ("service", {}),
+        "unbatched": ("service", {"CURVE_BATCH_MAX_SIZE": "1"}),
+        "naive": ("naive", {}),
+    }
+    for name, (kind, env) in runs.items():
+        sys.stderr.write(f"closed loop: {name}\n")
+        results["closed"][name] = closed_loop(kind, load, **env)
+    rate = round(results["closed"]["batched"]["throughput_fps"] / 2, 1)
+    sys.stderr.write(f"open loop at {rate} frames/s\n")
+    results["open"] = open_loop(rate, replace(load, frames=args.frames * 2))
+    sys.stderr.write("model work\n")
+    results["model"] = model_work()
+    sys.stderr.write(f"memory of {args.memory_sessions} sessions\n")
+    results["memory"] = session_memory(args.memory_sessions)
+    command = "make bench"
+    text = markdown(results, command)
+    sys.stdout.write(text + "\n")
+    if args.json is not None:
+        args.json.write_text(json.dumps(results, indent=1) + "\n")
+    if args.out is not None:
+        current = args.out.read_text() if args.out.exists() else f"# Benchmarks\n\n{START}\n{END}\n"
+        head, _, rest = current.partition(START)
+        _, _, tail = rest.partition(END)
+        args.out.write_text(head + text + tail)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
