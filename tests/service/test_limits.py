@@ -296,3 +296,39 @@ async def test_not_ready_before_startup_and_when_the_store_is_down(make_settings
         ready = await client.get("/health/ready")
         assert ready.status_code == 503
         assert ready.json()["checks"] == {"model": True, "store": False}
+
+
+# --------------------------------------------------------------------------- batching
+@pytest.mark.anyio
+async def test_queued_jobs_of_several_sessions_share_a_batch_and_answer_as_alone(
+    make_settings,
+) -> None:
+    async def answers(batch_max_size: int) -> tuple[list[dict[str, Any]], float, float]:
+        app = create_app(make_settings(batch_max_size=batch_max_size))
+        async with running(app) as client:
+            gate = Gate(app)
+            first = asyncio.create_task(client.post("/v1/sessions/s0/frames", json=frame(1)))
+            await asyncio.to_thread(gate.entered.wait, 5)  # s0 holds the worker
+            rest = [
+                asyncio.create_task(client.post(f"/v1/sessions/s{k}/frames", json=frame(k)))
+                for k in range(2, 6)
+            ]
+            await until(lambda: app.state.engine.worker._queue.qsize() == 4)
+            gate.opened.set()
+            bodies = [(await t).json() for t in (first, *rest)]
+            metrics = (await client.get("/metrics")).text
+        return (
+            bodies,
+            sample(None, metrics, "curve_batch_size_sum"),
+            sample(None, metrics, "curve_batch_size_count"),
+        )
+
+    batched, jobs, batches = await answers(8)
+    assert (jobs, batches) == (5.0, 2.0)  # s0 alone, then the four queued at once
+    alone, jobs, batches = await answers(1)
+    assert (jobs, batches) == (5.0, 5.0)
+    for got, want in zip(batched, alone, strict=True):
+        assert got["collision_probability"] == pytest.approx(
+            want["collision_probability"], abs=1e-6
+        )
+        assert got["uncertainty"] == pytest.approx(want["uncertainty"], abs=1e-6)
