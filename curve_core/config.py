@@ -106,10 +106,10 @@ class CurveConfig:
     # something); "normalised" (v1): w_ij = s_ij / (sigma_ij + eps) normalised over the target.
     edge_weight: EdgeWeight = "score_scaled"
     weight_eps: float = 1e-3  # epsilon of w_ij = 1 / (sigma_ij + eps)
-    # "one": a single relation type (measured best, docs/model.md); "soft": a kept edge's
-    # message is split over the types by softmax(mu~_ij / temperature) (types get gradient; the
-    # reported type is the argmax); "argmax" (v1): the argmax channel alone (no gradient).
-    edge_typing: EdgeTyping = "one"
+    # "soft": a kept edge's message is split over the types by softmax(mu~_ij / temperature)
+    # (types get gradient; the reported type is the argmax); "one": a single relation type;
+    # "argmax" (v1): the argmax channel alone (no gradient). docs/model.md has the measurement.
+    edge_typing: EdgeTyping = "soft"
     type_temperature: float = 1.0  # temperature of the soft types
 
     # --- reasoning ---------------------------------------------------------------------------

@@ -26,11 +26,13 @@ def one_sequence(n: int = 7, clutter: int = 2) -> SequenceTensors:
 
 def test_graph_health_reads_v2_as_one_graph_and_leaves_rng_and_mode_alone(make_config) -> None:
     data = one_sequence()
-    v2 = CurveModel(make_config()).eval()
+    v2 = CurveModel(make_config(edge_typing="one")).eval()
     v1 = CurveModel(make_config(**LEGACY_V1)).eval()
     state = torch.get_rng_state()
     health = graph_health(v2, data)
     assert torch.equal(torch.get_rng_state(), state) and not v2.training
+    soft = graph_health(CurveModel(make_config()), data)  # the default, soft types
+    assert soft["jaccard"] == 1.0 and 0.0 <= soft["type_entropy"] <= 2.0  # log2 |R| = 2
     assert health["jaccard"] == 1.0  # the same graph in training and eval mode
     assert health["type_entropy"] == 0.0 and health["modal_share"] == 1.0  # one type
     assert 0.0 <= health["clutter_silenced"] <= 1.0

@@ -193,7 +193,9 @@ def test_curve_keeps_topk_per_group_and_all_pairs_when_k_is_large(
     assert int(dense.num_edges()[0]) == 8 * 7
 
 
-@pytest.mark.parametrize("overrides", [{}, {"edge_typing": "one"}, {"use_intervention": False}])
+@pytest.mark.parametrize(
+    "overrides", [{}, {"edge_typing": "one"}, {"use_intervention": False}, {"top_k": 8}]
+)
 def test_scores_and_kept_edges_are_identical_in_train_and_eval_mode(
     make_config, overrides: dict
 ) -> None:
@@ -228,7 +230,8 @@ def test_soft_types_spread_the_message_and_report_the_argmax(make_config) -> Non
     kept = a.relations.any(-1)
     assert ((a.weight > 0).sum(-1)[kept] == soft.config.num_relations).all()
     torch.testing.assert_close(a.weight.sum(-1), b.weight.sum(-1))  # same total per edge
-    assert [e.weight for e in a.edges(0)] == pytest.approx([e.weight for e in b.edges(0)])
+    shares = [e.weight for e in a.edges(0)]  # the share on the reported type
+    assert all(0 < w < h for w, h in zip(shares, [e.weight for e in b.edges(0)], strict=True))
     one = model_for(make_config, {"edge_typing": "one"})
     assert one.convs[0].num_relations == 1
     assert one.encode_frames(x, mask).relations.shape[-1] == 1
