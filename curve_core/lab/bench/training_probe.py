@@ -22,7 +22,8 @@ as it found it, so with ``--config 1 --what-if none`` the run is the same as cur
 single fields on top (``--set edge_typing=one --set kl_free_bits=0.05``).
 
 ``--what-if`` trains a changed model, to test explanations of curve-v1's early volatility
-(``docs/model.md``, "Known training behaviour"). These are diagnostics, not variants:
+(``docs/model.md``, "curve-v1's known training behaviour"). These are diagnostics, not variants;
+the three typing what-ifs replace argmax typing, so they set ``edge_typing="argmax"`` first:
 
 - ``one-type``: every kept edge gets relation type 0.
 - ``soft-type``: each kept edge's message is split over the types by softmax of the rectified
@@ -140,9 +141,13 @@ def build_model(
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variant", default="curve", choices=list(VARIANTS))
-    parser.add_argument("--config", type=int, default=2, choices=(1, 2))
+    parser.add_argument(
+        "--config", type=int, default=2, choices=(1, 2), help="1: curve-v1; 2: today's defaults"
+    )
     parser.add_argument("--what-if", default="none", choices=WHAT_IFS)
-    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="FIELD=VALUE", help="a CurveConfig field"
+    )
     parser.add_argument("--epochs", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
