@@ -8,8 +8,8 @@ way. The field names are the API's (``GraphEdge``, ``GraphNode``: a test keeps t
 
 Shapes and dtypes:
     - edges: ``(E,)`` of ``EDGE_DTYPE`` -- ``source``/``target`` node indices (anchors first),
-      ``type`` the relation type, ``score`` :math:`s_{ij}`, ``sigma`` :math:`\\sigma_{ij}`,
-      ``weight`` the RGCN message weight;
+      ``type`` the reported (argmax) relation type, ``score`` :math:`s_{ij}`, ``sigma``
+      :math:`\\sigma_{ij}`, ``weight`` the edge's whole RGCN message weight (over its types);
     - nodes: ``(N,)`` of ``NODE_DTYPE`` -- ``category`` index into ``CATEGORIES``, ``bbox`` in
       pixels, ``anchor``, ``track_id`` (``NO_TRACK`` for none).
 """
@@ -57,7 +57,7 @@ def edge_blocks(encoding: FrameEncoding) -> list[np.ndarray]:
     block["source"], block["target"], block["type"] = i.numpy(), j.numpy(), r.numpy()
     block["score"] = encoding.score[f, i, j].detach().float().numpy()
     block["sigma"] = encoding.sigma[f, i, j].detach().float().numpy()
-    block["weight"] = encoding.weight[f, i, j, r].detach().float().numpy()
+    block["weight"] = encoding.weight[f, i, j].sum(-1).detach().float().numpy()  # over types
     counts = torch.bincount(f, minlength=encoding.relations.shape[0]).tolist()  # (F,)
     return np.split(block, np.cumsum(counts)[:-1])
 

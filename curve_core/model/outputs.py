@@ -55,17 +55,17 @@ class FrameEncoding:
     def edges(self, frame: int) -> list[Edge]:
         """The kept edges of one frame as plain Python values, ordered by (source, target, type).
 
-        ``Edge.type`` is the reported (argmax) type and ``Edge.weight`` the message weight on
-        that type (``weight[frame, i, j, type]``, as ``curve_core.graph.edge_blocks`` reads it;
-        with soft types the edge's whole weight is ``weight[frame, i, j].sum(-1)``).
+        ``Edge.type`` is the reported (argmax) type and ``Edge.weight`` the edge's whole message
+        weight, summed over types (``weight[frame, i, j].sum(-1)``; with one-hot types that is the
+        weight of its one type), as ``curve_core.graph.edge_blocks`` reads it too.
         """
         idx = self.relations[frame].nonzero().tolist()  # (E, 3)
         if not idx:
             return []
-        src, dst, typ = (torch.tensor(col) for col in zip(*idx, strict=True))
+        src, dst, _ = (torch.tensor(col) for col in zip(*idx, strict=True))
         score = self.score[frame, src, dst].tolist()
         sigma = self.sigma[frame, src, dst].tolist()
-        weight = self.weight[frame, src, dst, typ].tolist()  # (E,)
+        weight = self.weight[frame, src, dst].sum(-1).tolist()  # (E,)
         return [
             Edge(int(i), int(j), int(r), s, u, w)
             for (i, j, r), s, u, w in zip(idx, score, sigma, weight, strict=True)

@@ -230,8 +230,12 @@ def test_soft_types_spread_the_message_and_report_the_argmax(make_config) -> Non
     kept = a.relations.any(-1)
     assert ((a.weight > 0).sum(-1)[kept] == soft.config.num_relations).all()
     torch.testing.assert_close(a.weight.sum(-1), b.weight.sum(-1))  # same total per edge
-    shares = [e.weight for e in a.edges(0)]  # the share on the reported type
-    assert all(0 < w < h for w, h in zip(shares, [e.weight for e in b.edges(0)], strict=True))
+    # An edge reports its argmax type and its whole message weight, whatever the typing.
+    assert [(e.source, e.target, e.type) for e in a.edges(0)] == [
+        (e.source, e.target, e.type) for e in b.edges(0)
+    ]
+    soft_weights = [e.weight for e in a.edges(0)]
+    assert soft_weights == pytest.approx([e.weight for e in b.edges(0)], rel=1e-5)
     one = model_for(make_config, {"edge_typing": "one"})
     assert one.convs[0].num_relations == 1
     assert one.encode_frames(x, mask).relations.shape[-1] == 1
