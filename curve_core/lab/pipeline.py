@@ -43,6 +43,7 @@ from curve_core.lab.experiments import (
     to_tensors,
     train_run,
 )
+from curve_core.lab.health import graph_health, training_health
 from curve_core.lab.progress import epoch_bar, runs_bar
 from curve_core.lab.report import ablation_table, cell, curve_rows, main_table, separation_table
 from curve_core.lab.results import EvaluationReport, Row, RunRecord, Stat, VariantSummary
@@ -118,6 +119,11 @@ def train_shipped(job: TrainJob) -> dict[str, Any]:
         "metrics": run_metrics(run),
         "reference": reference_distribution(run.model, bench.val, f"{job.protocol} validation"),
         "ci_check": ci_check(run.model),
+        # Issue 12's training-health figures: is the graph path learning, and on what graph.
+        "health": {
+            **training_health(run.result.history),
+            **graph_health(run.model, bench.val),
+        },
     }
     if job.dota and (figure := dota_figure(run)) is not None:
         meta["dota_zero_shot"] = figure

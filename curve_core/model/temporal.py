@@ -48,12 +48,17 @@ class TemporalAttention(nn.Module):
         self.lstm = nn.LSTM(proj_channels, hidden, batch_first=True)
 
     def forward(self, g: Tensor, frame_mask: Tensor) -> Tensor:
-        lengths = prefix_lengths(frame_mask)
-        packed = pack_padded_sequence(
-            torch.relu(self.proj(g)), lengths.cpu(), batch_first=True, enforce_sorted=False
-        )
-        out, (h_n, _) = self.lstm(packed)
-        steps, _ = pad_packed_sequence(out, batch_first=True, total_length=g.shape[1])  # (B,T,H)
+        projected = torch.relu(self.proj(g))  # (B, T, P)
+        if bool(frame_mask.all()):
+            # Full windows (a served session's usual case) need no packing: same result.
+            steps, (h_n, _) = self.lstm(projected)  # (B, T, H)
+        else:
+            lengths = prefix_lengths(frame_mask)
+            packed = pack_padded_sequence(
+                projected, lengths.cpu(), batch_first=True, enforce_sorted=False
+            )
+            out, (h_n, _) = self.lstm(packed)
+            steps, _ = pad_packed_sequence(out, batch_first=True, total_length=g.shape[1])
         last = h_n[-1]  # (B, H)
         logits = (steps @ last.unsqueeze(-1)).squeeze(-1)  # (B, T)
         attention = torch.softmax(logits.masked_fill(~frame_mask, float("-inf")), dim=-1)

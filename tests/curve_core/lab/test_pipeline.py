@@ -28,12 +28,13 @@ def test_smoke_training_run_writes_a_complete_checkpoint(tmp_path: Path) -> None
     )
     meta = train_shipped(job)
     loaded = load_checkpoint(tmp_path / "smoke")
-    for key in ("provenance", "metrics", "reference", "ci_check"):
+    for key in ("provenance", "metrics", "reference", "ci_check", "health"):
         assert key in loaded.meta
     for split in ("test", "shifted"):
         assert set(meta["metrics"][split]) >= {"acc", "auc", "mcc", "avg_degree", "avg_edges"}
     assert loaded.meta["provenance"]["epochs_run"] == 2
     assert loaded.meta["reference"]["uncertainty_threshold"] > 0
+    assert {"kl_passes_epoch", "low_auc_epochs", "jaccard"} <= set(loaded.meta["health"])
 
 
 def test_shipped_checkpoint_reproduces_its_recorded_metric_exactly() -> None:
