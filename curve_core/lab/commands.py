@@ -69,15 +69,21 @@ def _sizes_and_train(args: argparse.Namespace) -> tuple[object, object]:
     return sizes, from_args(TrainConfig, args, TRAIN_FIELDS, max_seconds=max_seconds)
 
 
-# ---------------------------------------------------------------------------- train
-def _train_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", type=Path, required=True, help="checkpoint path (no suffix)")
+def _add_protocol(parser: argparse.ArgumentParser, default: str) -> None:
     parser.add_argument(
         "--protocol",
         choices=("windows", "paper"),
-        default="windows",
+        default=default,
         help="windows: service-like windows; paper: fixed 10-frame sequences",
     )
+
+
+# ---------------------------------------------------------------------------- train
+def _train_arguments(parser: argparse.ArgumentParser) -> None:
+    from curve_core.lab.pipeline import TrainJob
+
+    parser.add_argument("--out", type=Path, required=True, help="checkpoint path (no suffix)")
+    _add_protocol(parser, TrainJob.protocol)
     parser.add_argument("--seed", type=int, default=0, help="model seed")
     parser.add_argument(
         "--dota",
@@ -106,12 +112,7 @@ def _evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     from curve_core.lab.pipeline import EvaluateJob
 
     parser.add_argument("--out", type=Path, required=True, help="folder for evaluation.{json,md}")
-    parser.add_argument(
-        "--protocol",
-        choices=("windows", "paper"),
-        default="paper",
-        help="windows: service-like windows; paper: fixed 10-frame sequences",
-    )
+    _add_protocol(parser, EvaluateJob.protocol)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="model seeds")
     parser.add_argument(
         "--variants",
