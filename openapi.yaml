@@ -659,7 +659,8 @@ paths:
     get:
       tags:
       - health
-      summary: The process is up
+      summary: The process is up and its inference worker alive
+      description: 503 once the started worker has stopped (a restart is the fix), so probes see it.
       operationId: health-live
       responses:
         '200':
@@ -668,6 +669,17 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/Liveness'
+        '503':
+          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
   /health/ready:
     get:
       tags:
@@ -718,6 +730,17 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ServerLive'
+        '503':
+          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
   /v2/health/ready:
     get:
       tags:

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from curve_core.checkpoint import Checkpoint, load_checkpoint
+from curve_core.checkpoint import Checkpoint, CheckpointError, load_checkpoint
 from curve_core.features import Frame, frame_features
 from service.drift import DriftMonitor
 from service.inference.inputs import FrameLimits, PreparedFrame
@@ -72,6 +72,12 @@ class Engine:
     def load(cls, settings: Settings, metrics: ServiceMetrics) -> Engine:
         """Load and verify ``settings.checkpoint`` (raises ``CheckpointError``)."""
         checkpoint = load_checkpoint(settings.checkpoint)
+        pinned = settings.checkpoint_sha256
+        if pinned is not None and pinned.lower() != checkpoint.sha256:
+            raise CheckpointError(
+                f"{checkpoint.json_path} has weights sha256 {checkpoint.sha256}, not the pinned "
+                f"CURVE_CHECKPOINT_SHA256 {pinned}"
+            )
         log.info(
             "loaded checkpoint %s %s (sha256 %s) from %s",
             checkpoint.name,

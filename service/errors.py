@@ -50,6 +50,7 @@ SESSION_BUSY = ProblemKind("session-busy", "Too many pending requests for this s
 OVERLOADED = ProblemKind("overloaded", "Inference queue full", 503)
 SESSION_CAPACITY = ProblemKind("session-capacity", "Session capacity reached", 503)
 NOT_READY = ProblemKind("not-ready", "Service not ready", 503)
+NOT_LIVE = ProblemKind("not-live", "Service not live", 503)
 INFERENCE_TIMEOUT = ProblemKind("inference-timeout", "Inference took too long", 503)
 INTERNAL = ProblemKind("internal-error", "Internal error", 500)
 HTTP_ERROR = ProblemKind("http-error", "HTTP error", 400)  # any other Starlette status
@@ -69,6 +70,7 @@ KINDS: tuple[ProblemKind, ...] = (
     OVERLOADED,
     SESSION_CAPACITY,
     NOT_READY,
+    NOT_LIVE,
     INFERENCE_TIMEOUT,
     INTERNAL,
 )
@@ -123,6 +125,10 @@ class Forbidden(ServiceError):
 
 class NotReady(ServiceError):
     kind = NOT_READY
+
+
+class NotLive(ServiceError):
+    kind = NOT_LIVE
 
 
 class RetryLater(ServiceError):

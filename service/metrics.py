@@ -2,7 +2,16 @@
 
 from __future__ import annotations
 
-from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, Info
+from prometheus_client import (
+    CollectorRegistry,
+    Counter,
+    Gauge,
+    Histogram,
+    Info,
+    ProcessCollector,
+)
+from prometheus_client.gc_collector import GCCollector
+from prometheus_client.platform_collector import PlatformCollector
 
 LATENCY_BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
 UNCERTAINTY_BUCKETS = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0, 1.25, 1.5, 2.0, 3.0, 5.0)
@@ -93,6 +102,14 @@ class ServiceMetrics:
             registry=r,
         )
         self.model_info = Info("curve_model", "The loaded checkpoint.", registry=r)
+        self.queue_depth = Gauge(
+            "curve_inference_queue_depth", "Inference jobs waiting for the worker.", registry=r
+        )
+        # The process's CPU, memory and file descriptors, the interpreter and its GC, as the
+        # default registry would export them (this app has a registry of its own).
+        ProcessCollector(registry=r)
+        PlatformCollector(registry=r)
+        GCCollector(registry=r)
         # Known label values exist from the start, so dashboards see zeros, not gaps.
         for stage in ("queue", "compute"):
             self.inference_duration.labels(stage=stage)

@@ -61,6 +61,12 @@ class BodyLimitMiddleware:
         await response(scope, receive, send)
 
 
+# Label values stay bounded: any other method token is "other"; a request that ended with no
+# response at all (the client went away mid-body) is "499", as nginx logs it, not a 500.
+METHODS = frozenset({"GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"})
+NO_RESPONSE = "499"
+
+
 class MetricsMiddleware:
     """Observe ``curve_http_request_duration_seconds{route, method, status}``.
 
@@ -75,19 +81,23 @@ class MetricsMiddleware:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        started, status = time.perf_counter(), 500
+        started, status = time.perf_counter(), NO_RESPONSE
 
         async def send_wrapper(message: Message) -> None:
             nonlocal status
             if message["type"] == "http.response.start":
-                status = message["status"]
+                status = str(message["status"])
             await send(message)
 
         try:
             await self.app(scope, receive, send_wrapper)
+        except Exception:
+            status = "500"
+            raise
         finally:
             route = scope.get("route")
             template = getattr(route, "path", None) or "unmatched"
+            method = scope.get("method", "")
             self.metrics.http_duration.labels(
-                route=template, method=scope.get("method", ""), status=str(status)
+                route=template, method=method if method in METHODS else "other", status=status
             ).observe(time.perf_counter() - started)

@@ -25,6 +25,11 @@ class Settings(BaseSettings):
         DEFAULT_CHECKPOINT,
         description="checkpoint stem (or its `.json`); the default is the shipped one",
     )
+    checkpoint_sha256: str | None = Field(
+        None,
+        description="when set, start-up refuses weights whose sha256 differs (pinning: the hash "
+        "beside the weights catches corruption, this catches substitution)",
+    )
     session_store: str = Field(
         "memory",
         description="`memory` (in-process); a `redis://host:port/db` URL is accepted by the "

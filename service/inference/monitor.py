@@ -27,6 +27,9 @@ class PredictionMonitor:
             queue.observe(wait)
         self.metrics.batch_size.observe(len(queue_waits))
 
+    def queue_depth(self, depth: int) -> None:
+        self.metrics.queue_depth.set(depth)
+
     def batch_computed(self, seconds: float) -> None:
         self.metrics.inference_duration.labels(stage="compute").observe(seconds)
 

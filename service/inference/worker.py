@@ -27,6 +27,14 @@ log = logging.getLogger(__name__)
 Compute = Callable[[Sequence[Job]], list[JobResult]]
 
 
+def _safely(record: Callable[..., None], *args: object) -> None:
+    """Run a monitoring call; its failure is logged and never stops the worker."""
+    try:
+        record(*args)
+    except Exception:
+        log.exception("monitoring failed in %s", getattr(record, "__name__", record))
+
+
 @dataclass(frozen=True)
 class WorkerLimits:
     """Queue, batching and deadline knobs (the ``CURVE_*`` settings of the same names)."""
@@ -138,7 +146,8 @@ class InferenceWorker:
             if not batch:
                 continue
             started = time.perf_counter()
-            self.monitor.batch_started([started - q.enqueued_at for q in batch])
+            _safely(self.monitor.batch_started, [started - q.enqueued_at for q in batch])
+            _safely(self.monitor.queue_depth, self._queue.qsize() if self._queue else 0)
             try:
                 results = await loop.run_in_executor(
                     self._executor, self.compute, [q.job for q in batch]
@@ -150,8 +159,9 @@ class InferenceWorker:
                         queued.future.set_exception(exc)
                 continue
             finally:
-                self.monitor.batch_computed(time.perf_counter() - started)
+                _safely(self.monitor.batch_computed, time.perf_counter() - started)
             for queued, result in zip(batch, results, strict=True):
-                self.monitor.predicted(result)
-                if not queued.future.done():
-                    queued.future.set_result(result)
+                if queued.future.done():  # its caller gave up meanwhile: nobody receives it
+                    continue
+                queued.future.set_result(result)
+                _safely(self.monitor.predicted, result)

@@ -6,7 +6,7 @@ import logging
 
 from fastapi import APIRouter, Request
 
-from service.errors import NotReady
+from service.errors import NotLive, NotReady
 from service.routers.responses import problems
 from service.schemas.health import Liveness, Readiness
 
@@ -27,8 +27,17 @@ async def readiness_checks(request: Request) -> dict[str, bool]:
     return checks
 
 
-@router.get("/live", response_model=Liveness, summary="The process is up")
-async def live() -> Liveness:
+@router.get(
+    "/live",
+    response_model=Liveness,
+    summary="The process is up and its inference worker alive",
+    responses=problems(503),
+)
+async def live(request: Request) -> Liveness:
+    """503 once the started worker has stopped (a restart is the fix), so probes see it."""
+    engine = getattr(request.app.state, "engine", None)
+    if engine is not None and not engine.running:
+        raise NotLive("the inference worker has stopped")
     return Liveness()
 
 

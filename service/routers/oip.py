@@ -9,7 +9,7 @@ from fastapi import APIRouter, Request
 from service.deps import EngineDep
 from service.engine import Engine
 from service.errors import ModelNotFound, NotReady
-from service.routers.health import readiness_checks
+from service.routers.health import live, readiness_checks
 from service.routers.responses import AUTH, problems
 from service.schemas.oip import (
     ModelMetadata,
@@ -33,8 +33,11 @@ async def server_metadata(request: Request) -> ServerMetadata:
     return ServerMetadata(name=SERVER_NAME, version=request.app.version, extensions=[])
 
 
-@router.get("/health/live", response_model=ServerLive, summary="OIP liveness")
-async def server_live() -> ServerLive:
+@router.get(
+    "/health/live", response_model=ServerLive, summary="OIP liveness", responses=problems(503)
+)
+async def server_live(request: Request) -> ServerLive:
+    await live(request)  # the same check as /health/live
     return ServerLive(live=True)
 
 
