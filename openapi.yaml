@@ -58,13 +58,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/FrameResponse'
         '401':
-          description: No API key (CURVE_API_KEYS is set)
-          content:
-            application/problem+json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-        '403':
-          description: Unknown API key
+          description: No API key, or an unknown one (CURVE_API_KEYS is set)
           content:
             application/problem+json:
               schema:
@@ -141,13 +135,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/SessionInfo'
         '401':
-          description: No API key (CURVE_API_KEYS is set)
-          content:
-            application/problem+json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-        '403':
-          description: Unknown API key
+          description: No API key, or an unknown one (CURVE_API_KEYS is set)
           content:
             application/problem+json:
               schema:
@@ -202,13 +190,7 @@ paths:
         '204':
           description: Successful Response
         '401':
-          description: No API key (CURVE_API_KEYS is set)
-          content:
-            application/problem+json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-        '403':
-          description: Unknown API key
+          description: No API key, or an unknown one (CURVE_API_KEYS is set)
           content:
             application/problem+json:
               schema:
@@ -279,13 +261,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/SessionGraph'
         '401':
-          description: No API key (CURVE_API_KEYS is set)
-          content:
-            application/problem+json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-        '403':
-          description: Unknown API key
+          description: No API key, or an unknown one (CURVE_API_KEYS is set)
           content:
             application/problem+json:
               schema:
@@ -334,13 +310,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/PredictResponse'
         '401':
-          description: No API key (CURVE_API_KEYS is set)
-          content:
-            application/problem+json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-        '403':
-          description: Unknown API key
+          description: No API key, or an unknown one (CURVE_API_KEYS is set)
           content:
             application/problem+json:
               schema:
@@ -386,13 +356,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/ModelInfo'
         '401':
-          description: No API key (CURVE_API_KEYS is set)
-          content:
-            application/problem+json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-        '403':
-          description: Unknown API key
+          description: No API key, or an unknown one (CURVE_API_KEYS is set)
           content:
             application/problem+json:
               schema:
@@ -435,13 +399,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/ModelMetadata'
         '401':
-          description: No API key (CURVE_API_KEYS is set)
-          content:
-            application/problem+json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-        '403':
-          description: Unknown API key
+          description: No API key, or an unknown one (CURVE_API_KEYS is set)
           content:
             application/problem+json:
               schema:
@@ -499,13 +457,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/ModelMetadata'
         '401':
-          description: No API key (CURVE_API_KEYS is set)
-          content:
-            application/problem+json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-        '403':
-          description: Unknown API key
+          description: No API key, or an unknown one (CURVE_API_KEYS is set)
           content:
             application/problem+json:
               schema:
@@ -557,13 +509,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/ModelReady'
         '401':
-          description: No API key (CURVE_API_KEYS is set)
-          content:
-            application/problem+json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-        '403':
-          description: Unknown API key
+          description: No API key, or an unknown one (CURVE_API_KEYS is set)
           content:
             application/problem+json:
               schema:
@@ -621,13 +567,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/ModelReady'
         '401':
-          description: No API key (CURVE_API_KEYS is set)
-          content:
-            application/problem+json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-        '403':
-          description: Unknown API key
+          description: No API key, or an unknown one (CURVE_API_KEYS is set)
           content:
             application/problem+json:
               schema:

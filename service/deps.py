@@ -6,17 +6,16 @@ a thread hand-off per request each (measured: the largest item of the per-frame 
 
 from __future__ import annotations
 
-import hmac
 from typing import Annotated
 
 from fastapi import Depends, Path, Request, Security
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 
 from service.engine import Engine
-from service.errors import Forbidden, NotReady, Unauthorized
+from service.errors import NotReady
 from service.metrics import ServiceMetrics
 from service.settings import Settings
-from service.store.base import SessionStore
+from service.store.base import SessionStore, TenantStore
 
 SESSION_ID_PATTERN = r"^[A-Za-z0-9._:-]{1,128}$"
 
@@ -38,10 +37,11 @@ async def get_engine(request: Request) -> Engine:
 
 
 async def get_store(request: Request) -> SessionStore:
+    """The request's tenant's view of the session store."""
     store: SessionStore | None = getattr(request.app.state, "store", None)
     if store is None:
         raise NotReady("the session store is not open")
-    return store
+    return TenantStore(store, request.state.tenant)
 
 
 async def get_metrics(request: Request) -> ServiceMetrics:
@@ -69,22 +69,9 @@ _api_key_header = APIKeyHeader(
 _bearer = HTTPBearer(auto_error=False, description="one of CURVE_API_KEYS (when set)")
 
 
-async def require_api_key(
-    settings: SettingsDep,
+async def api_key_schemes(
     api_key: Annotated[str | None, Security(_api_key_header)],
     bearer: Annotated[HTTPAuthorizationCredentials | None, Security(_bearer)],
 ) -> None:
-    """With ``CURVE_API_KEYS`` set: no key -> 401, a wrong key -> 403; unset: open."""
-    if not settings.api_keys:
-        return
-    token = api_key or (bearer.credentials if bearer is not None else None)
-    if not token:
-        raise Unauthorized(
-            "send an API key as 'X-API-Key: <key>' or 'Authorization: Bearer <key>'",
-            headers={"WWW-Authenticate": 'Bearer realm="curve"'},
-        )
-    given = token.encode()
-    # Compare with every key, without an early exit, so timing tells nothing about which.
-    matches = [hmac.compare_digest(given, key.encode()) for key in settings.api_keys]
-    if not any(matches):
-        raise Forbidden("the API key is not valid")
+    """Declares the two ways to send a key in the OpenAPI document. The check itself is
+    :class:`service.auth.ApiKeyMiddleware`'s, before the body is read."""

@@ -44,8 +44,7 @@ MODEL_NOT_FOUND = ProblemKind("model-not-found", "Unknown model or version", 404
 METHOD_NOT_ALLOWED = ProblemKind("method-not-allowed", "Method not allowed", 405)
 FRAME_OUT_OF_ORDER = ProblemKind("frame-out-of-order", "Frame out of order", 409)
 PAYLOAD_TOO_LARGE = ProblemKind("payload-too-large", "Request body too large", 413)
-UNAUTHORIZED = ProblemKind("unauthorized", "Missing API key", 401)
-FORBIDDEN = ProblemKind("forbidden", "Invalid API key", 403)
+UNAUTHORIZED = ProblemKind("unauthorized", "Missing or invalid API key", 401)
 SESSION_BUSY = ProblemKind("session-busy", "Too many pending requests for this session", 429)
 OVERLOADED = ProblemKind("overloaded", "Inference queue full", 503)
 SESSION_CAPACITY = ProblemKind("session-capacity", "Session capacity reached", 503)
@@ -65,7 +64,6 @@ KINDS: tuple[ProblemKind, ...] = (
     FRAME_OUT_OF_ORDER,
     PAYLOAD_TOO_LARGE,
     UNAUTHORIZED,
-    FORBIDDEN,
     SESSION_BUSY,
     OVERLOADED,
     SESSION_CAPACITY,
@@ -113,14 +111,6 @@ class FrameOutOfOrder(ServiceError):
 
 class PayloadTooLarge(ServiceError):
     kind = PAYLOAD_TOO_LARGE
-
-
-class Unauthorized(ServiceError):
-    kind = UNAUTHORIZED
-
-
-class Forbidden(ServiceError):
-    kind = FORBIDDEN
 
 
 class NotReady(ServiceError):

@@ -12,7 +12,8 @@ from fastapi import Depends, FastAPI
 from fastapi.openapi.utils import get_openapi
 from fastapi.routing import APIRoute
 
-from service.deps import require_api_key
+from service.auth import ApiKeyMiddleware, Tenants
+from service.deps import api_key_schemes
 from service.engine import Engine
 from service.errors import PROBLEM_MEDIA_TYPE, install_error_handlers
 from service.metrics import ServiceMetrics
@@ -137,10 +138,12 @@ def create_app(
     app.state.settings, app.state.metrics = settings, metrics
     app.state.engine = app.state.store = None
     install_error_handlers(app)
+    # Outermost first: metrics see every answer; the key is checked before the body is read.
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
-    app.add_middleware(MetricsMiddleware, metrics=metrics)  # outermost: sees every answer
+    app.add_middleware(ApiKeyMiddleware, tenants=Tenants.parse(settings.api_keys))
+    app.add_middleware(MetricsMiddleware, metrics=metrics)
     for router in API_ROUTERS:
-        app.include_router(router, dependencies=[Depends(require_api_key)])
+        app.include_router(router, dependencies=[Depends(api_key_schemes)])
     for router in OPEN_ROUTERS:
         app.include_router(router)
     return app

@@ -37,8 +37,10 @@ class Settings(BaseSettings):
     )
     api_keys: Annotated[tuple[str, ...], NoDecode] = Field(
         (),
-        description="comma-separated keys; when set, `/v1/*` needs `X-API-Key: <key>` or "
-        "`Authorization: Bearer <key>` (401 without, 403 wrong); unset: no authentication",
+        description="comma-separated keys, each a tenant (`name=key`, or a bare key named "
+        "`tenant-<k>`); when set, `/v1/*` and `/v2/models/*` need `X-API-Key: <key>` or "
+        "`Authorization: Bearer <key>` (401 without or wrong, before the body is read), and "
+        "each tenant sees only its own sessions; unset: no authentication",
     )
 
     # --- sessions ----------------------------------------------------------------------------

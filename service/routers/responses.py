@@ -8,8 +8,7 @@ from service.errors import PROBLEM_MEDIA_TYPE
 from service.schemas.problem import Problem
 
 _DESCRIPTIONS = {
-    401: "No API key (CURVE_API_KEYS is set)",
-    403: "Unknown API key",
+    401: "No API key, or an unknown one (CURVE_API_KEYS is set)",
     404: "Unknown session (or, under /v2, unknown model or version)",
     409: "frame_index not after the session's last frame",
     413: "Body larger than CURVE_MAX_BODY_BYTES",
@@ -34,4 +33,4 @@ def problems(*statuses: int) -> dict[int | str, dict[str, Any]]:
     }
 
 
-AUTH = (401, 403)
+AUTH = (401,)

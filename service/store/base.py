@@ -127,3 +127,46 @@ class SessionStore(abc.ABC):
 
     async def close(self) -> None:  # noqa: B027 - optional hook, nothing to release by default
         """Release connections (nothing to do for the in-process store)."""
+
+
+class TenantStore(SessionStore):
+    """One tenant's view of a store: its session ids live as ``<tenant>/<session_id>``.
+
+    ``/`` is outside the session-id alphabet, so two tenants' ids can never meet; the states this
+    view returns carry the client's own id. Every route reaches sessions through such a view
+    (``service.deps.get_store``), so no code path can touch another tenant's session.
+    """
+
+    def __init__(self, store: SessionStore, tenant: str) -> None:
+        self.store, self.tenant = store, tenant
+
+    def _key(self, session_id: str) -> str:
+        return f"{self.tenant}/{session_id}"
+
+    def lock(self, session_id: str) -> AbstractAsyncContextManager[None]:
+        return self.store.lock(self._key(session_id))
+
+    async def get(self, session_id: str) -> SessionState | None:
+        state = await self.store.get(self._key(session_id))
+        return None if state is None else replace(state, session_id=session_id)
+
+    async def put(self, state: SessionState) -> None:
+        await self.store.put(replace(state, session_id=self._key(state.session_id)))
+
+    async def delete(self, session_id: str) -> bool:
+        return await self.store.delete(self._key(session_id))
+
+    async def reserve(self, session_id: str) -> None:
+        await self.store.reserve(self._key(session_id))
+
+    async def count(self) -> int:
+        return await self.store.count()  # the store's capacity is shared by its tenants
+
+    async def sweep(self) -> int:
+        return await self.store.sweep()
+
+    async def ping(self) -> bool:
+        return await self.store.ping()
+
+    def now(self) -> float:
+        return self.store.now()

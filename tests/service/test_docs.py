@@ -44,7 +44,7 @@ def test_openapi_documents_the_contract(client: TestClient) -> None:
         "/v2/models/{model_name}/versions/{model_version}/ready",
     }
     post = spec["paths"]["/v1/sessions/{session_id}/frames"]["post"]
-    assert {"401", "403", "409", "413", "422", "429", "503"} <= set(post["responses"])
+    assert {"401", "409", "413", "422", "429", "503"} <= set(post["responses"])
     assert set(post["responses"]["422"]["content"]) == {"application/problem+json"}
     schemas = spec["components"]["schemas"]
     for name in ("FrameIn", "FrameResponse", "SessionGraph", "PredictRequest", "Problem"):

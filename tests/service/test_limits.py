@@ -15,6 +15,7 @@ from fastapi import FastAPI
 from fastapi.testclient import TestClient
 from prometheus_client.parser import text_string_to_metric_families
 
+from service.auth import DEFAULT_TENANT
 from service.main import create_app
 from service.settings import Settings
 from tests.service.helpers import WINDOW, FakeClock, frame_json, random_sequence
@@ -85,8 +86,8 @@ def test_capacity_evicts_the_least_recently_used_session(make_client, clock: Fak
     ("headers", "status"),
     [
         ({}, 401),
-        ({"X-API-Key": "wrong"}, 403),
-        ({"Authorization": "Bearer wrong"}, 403),
+        ({"X-API-Key": "wrong"}, 401),
+        ({"Authorization": "Bearer wrong"}, 401),
         ({"Authorization": "Basic a2V5LW9uZQ=="}, 401),
         ({"X-API-Key": "key-one"}, 200),
         ({"Authorization": "Bearer key-two"}, 200),
@@ -102,12 +103,39 @@ def test_api_keys(make_client, headers: dict[str, str], status: int) -> None:
         kwargs = {"json": body} if body is not None else {}
         response = getattr(client, method)(path, headers=headers, **kwargs)
         assert response.status_code == status, response.text
-        if status in (401, 403):
-            slug = "unauthorized" if status == 401 else "forbidden"
-            assert response.json()["type"] == f"urn:curve:problem:{slug}"
+        if status == 401:  # RFC 6750: a challenge, and the reason when a key was sent
+            assert response.json()["type"] == "urn:curve:problem:unauthorized"
+            challenge = response.headers["www-authenticate"]
+            assert challenge.startswith('Bearer realm="curve"')
+            assert ("invalid_token" in challenge) == ("wrong" in str(headers))
     # Probes and metrics stay open for the orchestrator and the scraper.
     for path in ("/health/live", "/health/ready", "/metrics"):
         assert client.get(path).status_code == 200
+
+
+def test_each_key_is_a_tenant_that_sees_only_its_own_sessions(make_client) -> None:
+    client = make_client(api_keys=("one=key-one", "key-two"))
+    one, two = {"X-API-Key": "key-one"}, {"Authorization": "Bearer key-two"}
+    assert client.post("/v1/sessions/car/frames", json=frame(5), headers=one).status_code == 200
+    # Tenant two neither sees nor touches tenant one's "car": it is absent for it.
+    assert client.get("/v1/sessions/car", headers=two).status_code == 404
+    assert client.get("/v1/sessions/car/graph", headers=two).status_code == 404
+    assert client.delete("/v1/sessions/car", headers=two).status_code == 404
+    # The same id is a session of its own for tenant two, with its own frame order.
+    body = client.post("/v1/sessions/car/frames", json=frame(0), headers=two).json()
+    assert body["window"]["frames"] == 1
+    info = client.get("/v1/sessions/car", headers=one).json()
+    assert info["last_frame_index"] == 5 and info["window"]["frames"] == 1
+
+
+def test_the_key_is_checked_before_the_body_is_read(make_client) -> None:
+    client = make_client(api_keys=("key-one",))
+    broken = client.post(
+        "/v1/sessions/a/frames", content=b"{not json", headers={"content-type": "application/json"}
+    )
+    assert broken.status_code == 401  # not 422: nothing is parsed for an unknown caller
+    too_big = client.post("/v1/predict", content=b"x" * 2_000_000)
+    assert too_big.status_code == 401
 
 
 def test_api_keys_from_the_environment(monkeypatch, checkpoint_path) -> None:
@@ -197,10 +225,10 @@ async def test_full_queue_is_503_with_retry_after(make_settings) -> None:
 async def test_too_many_waiting_on_one_session_is_429(make_settings) -> None:
     app = create_app(make_settings(session_max_pending=1))
     async with running(app) as client:
-        store = app.state.store
-        async with store.lock("busy"):  # as if a post to "busy" were in flight
+        store, key = app.state.store, f"{DEFAULT_TENANT}/busy"  # the tenant's key of "busy"
+        async with store.lock(key):  # as if a post to "busy" were in flight
             waiting = asyncio.create_task(client.post("/v1/sessions/busy/frames", json=frame(0)))
-            await until(lambda: store._locks["busy"].users == 2)
+            await until(lambda: store._locks[key].users == 2)
             refused = await client.post("/v1/sessions/busy/frames", json=frame(1))
             assert refused.status_code == 429
             assert refused.json()["type"] == "urn:curve:problem:session-busy"

@@ -164,3 +164,19 @@ async def test_byte_budget_evicts_the_least_recently_used_and_tracks_bytes() -> 
     with pytest.raises(SessionCapacityExceeded):
         await store.reserve("d")  # b (idle 2 s) and c (0 s) are both live
     assert await store.delete("c") and store.nbytes == per_session
+
+
+@pytest.mark.anyio
+async def test_tenant_views_of_one_store_never_meet() -> None:
+    from service.store.base import TenantStore
+
+    clock = FakeClock()
+    store = MemoryStore(ttl_s=100, max_sessions=10, clock=clock)
+    one, two = TenantStore(store, "one"), TenantStore(store, "two")
+    await one.put(state("car", 2, clock()))
+    assert await two.get("car") is None and not await two.delete("car")
+    got = await one.get("car")
+    assert got is not None and got.session_id == "car"  # the client's own id comes back
+    await two.put(state("car", 1, clock()))
+    assert len((await one.get("car")).frames) == 2 and len((await two.get("car")).frames) == 1
+    assert await store.count() == 2
