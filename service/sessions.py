@@ -64,10 +64,16 @@ async def post_frame(
                 f"{state.last_frame_index}",
                 extensions={"last_frame_index": state.last_frame_index},
             )
-        if state is None:
+        reserved = state is None
+        if reserved:
             await store.reserve(session_id)
             state = SessionState.new(session_id, store.now())
-        result = await engine.infer([prepared.features], state.history(engine.window))
+        try:
+            result = await engine.infer([prepared.features], state.history(engine.window))
+        except BaseException:
+            if reserved:  # the first frame failed: the admitted slot goes back
+                await store.release(session_id)
+            raise
         prediction_state = state.with_frame(
             _graph_frame(prepared, result, 0),
             engine.window,

@@ -87,10 +87,11 @@ class SessionStore(abc.ABC):
           write); it raises :class:`service.errors.SessionBusy` when too many wait already.
         - :meth:`get` never returns a session idle for longer than the TTL (it is evicted,
           reason ``ttl``).
-        - :meth:`reserve` makes room for a session that does not exist yet, evicting the least
-          recently used idle one (reason ``capacity``) or raising
-          :class:`service.errors.SessionCapacityExceeded`; it changes nothing when the session
-          exists or there is room.
+        - :meth:`reserve` admits a session that does not exist yet and holds its slot until
+          :meth:`put` (or :meth:`release`), evicting the least recently used idle one (reason
+          ``capacity``) or raising :class:`service.errors.SessionCapacityExceeded`; it changes
+          nothing when the session exists. A session idle for less than ``min_idle_s``, or
+          whose lock is held, is never evicted, and the TTL spares a locked session.
         - :meth:`put` stores a state whole (a session is never half-written).
     """
 
@@ -109,6 +110,10 @@ class SessionStore(abc.ABC):
 
     @abc.abstractmethod
     async def reserve(self, session_id: str) -> None: ...
+
+    @abc.abstractmethod
+    async def release(self, session_id: str) -> None:
+        """Give back a reservation whose session was never stored (its first frame failed)."""
 
     @abc.abstractmethod
     async def count(self) -> int: ...
@@ -158,6 +163,9 @@ class TenantStore(SessionStore):
 
     async def reserve(self, session_id: str) -> None:
         await self.store.reserve(self._key(session_id))
+
+    async def release(self, session_id: str) -> None:
+        await self.store.release(self._key(session_id))
 
     async def count(self) -> int:
         return await self.store.count()  # the store's capacity is shared by its tenants

@@ -20,6 +20,7 @@ log = logging.getLogger(__name__)
 class _LockEntry:
     lock: asyncio.Lock = field(default_factory=asyncio.Lock)
     users: int = 0  # the holder plus the waiters
+    holder: asyncio.Task[object] | None = None
 
 
 class MemoryStore(SessionStore):
@@ -60,6 +61,9 @@ class MemoryStore(SessionStore):
         self._clock = clock or time.monotonic
         self._sessions: OrderedDict[str, SessionState] = OrderedDict()
         self._locks: dict[str, _LockEntry] = {}
+        # Admitted new sessions whose first frame is still being computed: they hold a slot,
+        # so concurrent new sessions cannot all pass admission and then push live ones out.
+        self._reserved: set[str] = set()
 
     def now(self) -> float:
         return self._clock()
@@ -78,11 +82,19 @@ class MemoryStore(SessionStore):
         entry.users += 1
         try:
             async with entry.lock:
-                yield
+                entry.holder = asyncio.current_task()
+                try:
+                    yield
+                finally:
+                    entry.holder = None
         finally:
             entry.users -= 1
             if entry.users == 0:
                 del self._locks[session_id]
+
+    def _lock_is_mine(self, session_id: str) -> bool:
+        entry = self._locks.get(session_id)
+        return entry is not None and entry.holder is asyncio.current_task()
 
     def _locked(self, session_id: str) -> bool:
         entry = self._locks.get(session_id)
@@ -96,32 +108,48 @@ class MemoryStore(SessionStore):
         log.info("evicted session %r (%s)", session_id, reason)
         self._on_evict(reason)
 
+    def _evictable(self, session_id: str, state: SessionState, now: float) -> bool:
+        """Idle for ``min_idle_s`` and not in use: a session capacity may push out."""
+        return now - state.updated_at >= self.min_idle_s and not self._locked(session_id)
+
     async def get(self, session_id: str) -> SessionState | None:
         state = self._sessions.get(session_id)
+        # A session whose lock is held is in use (a POST is computing its next frame): alive.
         if state is not None and self._expired(state, self.now()):
+            if self._locked(session_id) and not self._lock_is_mine(session_id):
+                return state
             self._evict(session_id, "ttl")
             return None
         return state
 
     def _over_budget(self, adding: bool = False) -> bool:
         """Over capacity (or, ``adding`` a session, at it): by count or by bytes."""
-        if len(self._sessions) + adding > self.max_sessions:
+        if len(self._sessions) + len(self._reserved) + adding > self.max_sessions:
             return True
         if self.max_bytes is None:
             return False
         return self.nbytes >= self.max_bytes if adding else self.nbytes > self.max_bytes
 
     async def put(self, state: SessionState) -> None:
+        self._reserved.discard(state.session_id)
         previous = self._sessions.get(state.session_id)
         self.nbytes += state.nbytes - (previous.nbytes if previous is not None else 0)
         self._sessions[state.session_id] = state
         self._sessions.move_to_end(state.session_id)
-        # reserve() made room before inference; concurrent new sessions can still overshoot.
+        # A session grows past the byte budget: push out idle ones, never live or locked ones.
+        now = self.now()
         while self._over_budget():
-            victim = next((s for s in self._sessions if not self._locked(s)), None)
-            if victim is None or victim == state.session_id:
+            victim = next(
+                (k for k, v in self._sessions.items()
+                 if k != state.session_id and self._evictable(k, v, now)),
+                None,
+            )  # fmt: skip
+            if victim is None:
                 break
             self._evict(victim, "capacity")
+
+    async def release(self, session_id: str) -> None:
+        self._reserved.discard(session_id)
 
     async def delete(self, session_id: str) -> bool:
         state = self._sessions.pop(session_id, None)
@@ -134,6 +162,7 @@ class MemoryStore(SessionStore):
             return
         await self.sweep()
         if not self._over_budget(adding=True):
+            self._reserved.add(session_id)
             return
         now = self.now()
         for candidate, state in self._sessions.items():  # least recently posted first
@@ -141,6 +170,7 @@ class MemoryStore(SessionStore):
                 break  # every later session is even more recent
             if not self._locked(candidate):
                 self._evict(candidate, "capacity")
+                self._reserved.add(session_id)
                 return
         raise SessionCapacityExceeded(
             f"all {self.max_sessions} sessions are active; retry later or delete a session",
@@ -151,14 +181,16 @@ class MemoryStore(SessionStore):
         return len(self._sessions)
 
     async def sweep(self) -> int:
-        now, evicted = self.now(), 0
-        while self._sessions:
-            oldest_id, oldest = next(iter(self._sessions.items()))
-            if not self._expired(oldest, now):
+        now = self.now()
+        expired = []
+        for session_id, state in self._sessions.items():  # least recently posted first
+            if not self._expired(state, now):
                 break
-            self._evict(oldest_id, "ttl")
-            evicted += 1
-        return evicted
+            if not self._locked(session_id):  # a locked one is being posted to: alive
+                expired.append(session_id)
+        for session_id in expired:
+            self._evict(session_id, "ttl")
+        return len(expired)
 
     async def ping(self) -> bool:
         return True

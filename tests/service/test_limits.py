@@ -360,3 +360,48 @@ async def test_queued_jobs_of_several_sessions_share_a_batch_and_answer_as_alone
             want["collision_probability"], abs=1e-6
         )
         assert got["uncertainty"] == pytest.approx(want["uncertainty"], abs=1e-6)
+
+
+# --------------------------------------------------------------------------- store races
+@pytest.mark.anyio
+async def test_new_sessions_racing_for_a_full_store_never_push_out_live_ones(
+    make_settings,
+) -> None:
+    clock = FakeClock()
+    app = create_app(make_settings(max_sessions=3, session_min_idle_s=30), clock=clock)
+    async with running(app) as client:
+        for sid in ("a", "b"):
+            assert (
+                await client.post(f"/v1/sessions/{sid}/frames", json=frame(0))
+            ).status_code == 200
+        gate = Gate(app)
+        first = asyncio.create_task(client.post("/v1/sessions/c/frames", json=frame(0)))
+        await asyncio.to_thread(gate.entered.wait, 5)  # c is admitted and computing
+        late = await asyncio.gather(
+            *(client.post(f"/v1/sessions/{sid}/frames", json=frame(0)) for sid in ("d", "e"))
+        )
+        assert [r.status_code for r in late] == [503, 503]
+        assert all(r.json()["type"] == "urn:curve:problem:session-capacity" for r in late)
+        gate.opened.set()
+        assert (await first).status_code == 200
+        for sid in ("a", "b", "c"):
+            assert (await client.get(f"/v1/sessions/{sid}")).status_code == 200, sid
+        assert sample(None, (await client.get("/metrics")).text, "curve_sessions_active") == 3
+
+
+@pytest.mark.anyio
+async def test_a_session_being_posted_to_outlives_its_ttl_for_readers(make_settings) -> None:
+    clock = FakeClock()
+    app = create_app(make_settings(session_ttl_s=10), clock=clock)
+    async with running(app) as client:
+        assert (await client.post("/v1/sessions/a/frames", json=frame(0))).status_code == 200
+        clock.advance(9)
+        gate = Gate(app)
+        posting = asyncio.create_task(client.post("/v1/sessions/a/frames", json=frame(1)))
+        await asyncio.to_thread(gate.entered.wait, 5)  # the POST holds a's lock
+        clock.advance(2)  # the TTL passes while it computes
+        assert (await client.get("/v1/sessions/a")).status_code == 200
+        await client.get("/metrics")  # the scrape's sweep spares it too
+        gate.opened.set()
+        body = (await posting).json()
+        assert body["window"]["frames"] == 2  # frame 1 joined the same session
