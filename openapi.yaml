@@ -63,8 +63,8 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-        '409':
-          description: frame_index not after the session's last frame
+        '400':
+          description: 'Malformed request: the body is not JSON'
           content:
             application/problem+json:
               schema:
@@ -78,6 +78,12 @@ paths:
         '422':
           description: 'Invalid input: unknown category, non-finite number, bad box, too many detections,
             bad session id'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '409':
+          description: frame_index not after the session's last frame
           content:
             application/problem+json:
               schema:
@@ -311,6 +317,12 @@ paths:
                 $ref: '#/components/schemas/PredictResponse'
         '401':
           description: No API key, or an unknown one (CURVE_API_KEYS is set)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '400':
+          description: 'Malformed request: the body is not JSON'
           content:
             application/problem+json:
               schema:

@@ -200,7 +200,10 @@ async def _validation_error(request: Request, exc: Exception) -> JSONResponse:
     errors = _field_errors(exc)
     first = errors[0] if errors else {"loc": [], "msg": "invalid request"}
     detail = f"{'.'.join(first['loc'])}: {first['msg']}" if first["loc"] else first["msg"]
-    return problem_response(INVALID_INPUT, detail, request.url.path, extensions={"errors": errors})
+    # A body that is not JSON at all is malformed (400); JSON of the wrong shape is invalid (422).
+    malformed = any(e.get("type") == "json_invalid" for e in exc.errors())
+    kind = BAD_REQUEST if malformed else INVALID_INPUT
+    return problem_response(kind, detail, request.url.path, extensions={"errors": errors})
 
 
 async def _http_error(request: Request, exc: Exception) -> JSONResponse:

@@ -7,7 +7,7 @@ from fastapi import APIRouter
 from service import sessions as usecases
 from service.deps import EngineDep
 from service.graphs import frame_graph, graph_stats, window_info
-from service.routers.responses import AUTH, problems
+from service.routers.responses import AUTH, BODY, problems
 from service.schemas.common import ModelRef
 from service.schemas.predict import PredictRequest, PredictResponse
 
@@ -18,7 +18,7 @@ router = APIRouter(prefix="/v1", tags=["predict"])
     "/predict",
     response_model=PredictResponse,
     summary="Predict over a window of frames without a session",
-    responses=problems(*AUTH, 413, 422, 503),
+    responses=problems(*AUTH, *BODY, 503),
 )
 async def predict(request: PredictRequest, engine: EngineDep) -> PredictResponse:
     result = await usecases.predict_window(engine, [f.to_core() for f in request.frames])

@@ -8,6 +8,7 @@ from service.errors import PROBLEM_MEDIA_TYPE
 from service.schemas.problem import Problem
 
 _DESCRIPTIONS = {
+    400: "Malformed request: the body is not JSON",
     401: "No API key, or an unknown one (CURVE_API_KEYS is set)",
     404: "Unknown session (or, under /v2, unknown model or version)",
     409: "frame_index not after the session's last frame",
@@ -34,3 +35,4 @@ def problems(*statuses: int) -> dict[int | str, dict[str, Any]]:
 
 
 AUTH = (401,)
+BODY = (400, 413, 422)  # what a route that takes a JSON body may refuse it with

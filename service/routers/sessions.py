@@ -10,7 +10,7 @@ from service import sessions as usecases
 from service.deps import EngineDep, SessionId, StoreDep
 from service.errors import SessionNotFound
 from service.graphs import frame_graph, graph_stats, window_info
-from service.routers.responses import AUTH, problems
+from service.routers.responses import AUTH, BODY, problems
 from service.schemas.common import FrameIn, ModelRef
 from service.schemas.sessions import FrameResponse, SessionGraph, SessionInfo
 from service.store.base import SessionState
@@ -29,7 +29,7 @@ async def _existing(store: StoreDep, session_id: str) -> SessionState:
     "/{session_id}/frames",
     response_model=FrameResponse,
     summary="Post one frame; get the window's prediction",
-    responses=problems(*AUTH, 409, 413, 422, 429, 503),
+    responses=problems(*AUTH, *BODY, 409, 429, 503),
 )
 async def post_frame(
     session_id: SessionId,

@@ -83,16 +83,24 @@ def test_invalid_frame_is_422(limited: TestClient, name: str, body: Any) -> None
         '[{"category": "car", "bbox": [1e999, 1, 2, 3]}]}',
         '{"frame_index": 1, "image": {"width": 128, "height": 72}, "detections": '
         '[{"category": "car", "bbox": [1, 1, 2, 3], "score": -Infinity}]}',
-        '{"frame_index": 1, "image": {"width": 128, ',  # not JSON at all
     ],
 )
-def test_non_finite_or_malformed_json_is_422(limited: TestClient, raw: str) -> None:
+def test_non_finite_numbers_are_422(limited: TestClient, raw: str) -> None:
     response = limited.post(
         "/v1/sessions/s/frames", content=raw, headers={"content-type": "application/json"}
     )
     body = assert_problem(response, 422, "invalid-input")
     assert "NaN" not in response.text and "Infinity" not in response.text
     assert body["errors"]
+
+
+@pytest.mark.parametrize("raw", ['{"frame_index": 1, "image": {"width": 128, ', "frame", "{,}"])
+def test_a_body_that_is_not_json_is_400(limited: TestClient, raw: str) -> None:
+    response = limited.post(
+        "/v1/sessions/not-json/frames", content=raw, headers={"content-type": "application/json"}
+    )
+    assert_problem(response, 400, "bad-request")
+    assert limited.get("/v1/sessions/not-json").status_code == 404  # nothing was created
 
 
 def test_box_within_tolerance_is_clipped_into_the_image(limited: TestClient) -> None:
