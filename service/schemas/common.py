@@ -10,8 +10,9 @@ from curve_core.features import CATEGORIES, Detection, Frame
 
 # The detector's category vocabulary (SPEC §2, one-hot order); anything else is a 422.
 Category = Literal[CATEGORIES]  # type: ignore[valid-type]
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Int64 = Annotated[int, Field(ge=-(2**63), le=2**63 - 1)]
+# Strict: a JSON number only (an integer is a fine float), never `true` or "1".
+Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
+Int64 = Annotated[int, Field(ge=-(2**63), le=2**63 - 1, strict=True)]
 MAX_IMAGE_SIDE = 65_535
 
 EXAMPLE_FRAME = {
@@ -32,8 +33,8 @@ class Schema(BaseModel):
 
 
 class ImageSize(Schema):
-    width: int = Field(gt=0, le=MAX_IMAGE_SIDE, description="image width in pixels")
-    height: int = Field(gt=0, le=MAX_IMAGE_SIDE, description="image height in pixels")
+    width: int = Field(gt=0, le=MAX_IMAGE_SIDE, strict=True, description="image width in pixels")
+    height: int = Field(gt=0, le=MAX_IMAGE_SIDE, strict=True, description="image height in pixels")
 
 
 class DetectionIn(Schema):
@@ -60,7 +61,9 @@ class FrameIn(Schema):
 
     model_config = ConfigDict(json_schema_extra={"examples": [EXAMPLE_FRAME]})
 
-    frame_index: int = Field(ge=0, le=2**63 - 1, description="strictly increasing per session")
+    frame_index: int = Field(
+        ge=0, le=2**63 - 1, strict=True, description="strictly increasing per session"
+    )
     timestamp: Finite | None = Field(None, description="seconds, echoed back")
     image: ImageSize
     detections: list[DetectionIn] = Field(

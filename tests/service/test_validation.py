@@ -94,6 +94,24 @@ def test_non_finite_numbers_are_422(limited: TestClient, raw: str) -> None:
     assert body["errors"]
 
 
+@pytest.mark.parametrize(
+    "body",
+    [
+        {"frame_index": 1, "image": {"width": 128, "height": 72},
+         "detections": [{"category": "car", "bbox": [True, 1, 2, 3]}]},
+        {"frame_index": True, "image": {"width": 128, "height": 72}},
+        {"frame_index": "1", "image": {"width": 128, "height": 72}},
+        {"frame_index": 1, "image": {"width": 128.5, "height": 72}},
+        {"frame_index": 1, "image": {"width": 128, "height": 72},
+         "detections": [{"category": "car", "bbox": [0, 1, 2, 3], "track_id": False}]},
+    ],
+)  # fmt: skip
+def test_booleans_and_strings_are_not_numbers(limited: TestClient, body: dict) -> None:
+    response = limited.post("/v1/sessions/strict/frames", json=body)
+    assert_problem(response, 422, "invalid-input")
+    assert limited.get("/v1/sessions/strict").status_code == 404
+
+
 @pytest.mark.parametrize("raw", ['{"frame_index": 1, "image": {"width": 128, ', "frame", "{,}"])
 def test_a_body_that_is_not_json_is_400(limited: TestClient, raw: str) -> None:
     response = limited.post(
