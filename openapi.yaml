@@ -44,6 +44,17 @@ paths:
           default: true
           title: Include Graph
         description: false omits the graph
+      - name: x-request-timeout
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: number
+            exclusiveMinimum: 0
+          - type: 'null'
+          description: seconds this request may take; shortens CURVE_REQUEST_TIMEOUT_S
+          title: X-Request-Timeout
+        description: seconds this request may take; shortens CURVE_REQUEST_TIMEOUT_S
       requestBody:
         required: true
         content:
@@ -302,12 +313,27 @@ paths:
       - predict
       summary: Predict over a window of frames without a session
       operationId: predict-predict
+      security:
+      - APIKeyHeader: []
+      - HTTPBearer: []
+      parameters:
+      - name: x-request-timeout
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: number
+            exclusiveMinimum: 0
+          - type: 'null'
+          description: seconds this request may take; shortens CURVE_REQUEST_TIMEOUT_S
+          title: X-Request-Timeout
+        description: seconds this request may take; shortens CURVE_REQUEST_TIMEOUT_S
       requestBody:
+        required: true
         content:
           application/json:
             schema:
               $ref: '#/components/schemas/PredictRequest'
-        required: true
       responses:
         '200':
           description: Successful Response
@@ -342,18 +368,15 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '503':
           description: Overloaded, session capacity reached, or not ready (Retry-After)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
           headers:
             Retry-After:
               description: seconds to wait
               schema:
                 type: integer
-          content:
-            application/problem+json:
-              schema:
-                $ref: '#/components/schemas/Problem'
-      security:
-      - APIKeyHeader: []
-      - HTTPBearer: []
   /v1/model:
     get:
       tags:

@@ -6,9 +6,10 @@ a thread hand-off per request each (measured: the largest item of the per-frame 
 
 from __future__ import annotations
 
+import asyncio
 from typing import Annotated
 
-from fastapi import Depends, Path, Request, Security
+from fastapi import Depends, Header, Path, Request, Security
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 
 from service.engine import Engine
@@ -27,6 +28,24 @@ async def get_settings(request: Request) -> Settings:
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
+
+
+async def get_deadline(
+    request: Request,
+    settings: SettingsDep,
+    x_request_timeout: Annotated[
+        float | None,
+        Header(gt=0, description="seconds this request may take; shortens CURVE_REQUEST_TIMEOUT_S"),
+    ] = None,
+) -> float:
+    """The request's deadline on the event loop's clock (``asyncio.timeout_at``)."""
+    budget = settings.request_timeout_s
+    if x_request_timeout is not None:
+        budget = min(budget, x_request_timeout)
+    return asyncio.get_running_loop().time() + budget
+
+
+DeadlineDep = Annotated[float, Depends(get_deadline)]
 
 
 async def get_engine(request: Request) -> Engine:

@@ -113,6 +113,10 @@ class Engine:
     def running(self) -> bool:
         return self.worker.running
 
+    @property
+    def retry_after_s(self) -> int:
+        return self.worker.limits.retry_after_s
+
     def is_uncertain(self, uncertainty: float) -> bool:
         return self.runner.is_uncertain(uncertainty)
 

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import asyncio
+import contextlib
+from collections.abc import AsyncIterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from curve_core.features import Frame
 from service.engine import Engine
-from service.errors import FrameOutOfOrder, InvalidInput
+from service.errors import FrameOutOfOrder, InferenceTimeout, InvalidInput
 from service.inference.inputs import PreparedFrame
 from service.inference.runner import JobResult
 from service.records import GraphFrame
@@ -42,13 +44,33 @@ def _graph_frame(prepared: PreparedFrame, result: JobResult, k: int) -> GraphFra
     )
 
 
+@contextlib.asynccontextmanager
+async def _deadline(deadline: float | None, retry_after_s: int) -> AsyncIterator[None]:
+    """Everything inside, lock wait included, ends by ``deadline`` (None: never) or is undone
+    (503)."""
+    try:
+        async with asyncio.timeout_at(deadline):
+            yield
+    except TimeoutError:
+        raise InferenceTimeout(
+            "no answer within the request's deadline (CURVE_REQUEST_TIMEOUT_S or "
+            "X-Request-Timeout); the frame was not applied",
+            retry_after_s=retry_after_s,
+        ) from None
+
+
 async def post_frame(
-    store: SessionStore, engine: Engine, session_id: str, frame: Frame
+    store: SessionStore,
+    engine: Engine,
+    session_id: str,
+    frame: Frame,
+    deadline: float | None = None,
 ) -> WindowPrediction:
     """Add one frame to a session (creating it) and predict over its window.
 
     Only the new frame is encoded; the frames before it contribute their cached embeddings.
-    Nothing is written unless the whole step succeeds.
+    Nothing is written unless the whole step succeeds by ``deadline`` (event-loop time): the
+    store's ``put`` is the step's last, and a store's ``put`` is atomic.
 
     Raises:
         InvalidInput: the frame breaks a limit (before the session is touched).
@@ -56,7 +78,7 @@ async def post_frame(
         SessionBusy, SessionCapacityExceeded, Overloaded, InferenceTimeout: retry later.
     """
     prepared = engine.prepare(frame)
-    async with store.lock(session_id):
+    async with _deadline(deadline, engine.retry_after_s), store.lock(session_id):
         state = await store.get(session_id)
         if state is not None and frame.frame_index <= state.last_frame_index:
             raise FrameOutOfOrder(
@@ -91,7 +113,9 @@ async def post_frame(
     )
 
 
-async def predict_window(engine: Engine, frames: Sequence[Frame]) -> WindowPrediction:
+async def predict_window(
+    engine: Engine, frames: Sequence[Frame], deadline: float | None = None
+) -> WindowPrediction:
     """Stateless: encode 1..T frames (strictly increasing ``frame_index``) and predict."""
     if not 1 <= len(frames) <= engine.window:
         raise InvalidInput(f"frames must hold 1 to {engine.window} frames, got {len(frames)}")
@@ -102,7 +126,8 @@ async def predict_window(engine: Engine, frames: Sequence[Frame]) -> WindowPredi
                 f"frames[{k - 1}].frame_index {frames[k - 1].frame_index}"
             )
     prepared = [engine.prepare(f) for f in frames]
-    result = await engine.infer([p.features for p in prepared], np.zeros((0, 0), np.float32))
+    async with _deadline(deadline, engine.retry_after_s):
+        result = await engine.infer([p.features for p in prepared], np.zeros((0, 0), np.float32))
     return WindowPrediction(
         frames=tuple(_graph_frame(p, result, k) for k, p in enumerate(prepared)),
         collision_probability=result.probability,

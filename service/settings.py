@@ -81,7 +81,13 @@ class Settings(BaseSettings):
         1, ge=1, description="torch intra-op threads of the one inference thread"
     )
     queue_max_size: int = Field(64, ge=1, description="inference jobs that may wait; beyond: 503")
-    inference_timeout_s: float = Field(10.0, gt=0, description="queue + compute limit; beyond: 503")
+    request_timeout_s: float = Field(
+        10.0,
+        gt=0,
+        description="one deadline per request: the session lock wait, the queue and the compute; "
+        "a client's `X-Request-Timeout` header (seconds) can only shorten it; past it: 503, "
+        "and the frame is not applied",
+    )
     batch_max_size: int = Field(
         8,
         ge=1,

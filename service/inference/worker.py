@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from service.errors import InferenceTimeout, NotReady, Overloaded
+from service.errors import NotReady, Overloaded
 from service.inference.monitor import PredictionMonitor
 from service.inference.runner import Job, JobResult
 
@@ -42,7 +42,6 @@ class WorkerLimits:
     queue_max_size: int = 64
     batch_max_size: int = 8
     batch_max_wait_ms: float = 0.0
-    inference_timeout_s: float = 10.0
     retry_after_s: int = 1
     torch_threads: int = 1
 
@@ -103,7 +102,11 @@ class InferenceWorker:
         self._drainer = self._executor = None
 
     async def infer(self, features: Sequence[np.ndarray], history: np.ndarray) -> JobResult:
-        """Queue one job and wait for it (503 when the queue is full or it takes too long)."""
+        """Queue one job and wait for it (503 when the queue is full).
+
+        The caller's deadline bounds the wait (``asyncio.timeout_at`` around the call); a job
+        whose caller gave up is skipped when its batch forms.
+        """
         if not self.running or self._queue is None:
             raise NotReady("the inference worker is not running")
         queued = _Queued((features, history), asyncio.get_running_loop().create_future())
@@ -115,12 +118,9 @@ class InferenceWorker:
                 retry_after_s=self.limits.retry_after_s,
             ) from None
         try:
-            return await asyncio.wait_for(queued.future, self.limits.inference_timeout_s)
-        except TimeoutError:
-            raise InferenceTimeout(
-                f"no answer within {self.limits.inference_timeout_s:g} s",
-                retry_after_s=self.limits.retry_after_s,
-            ) from None
+            return await queued.future
+        finally:
+            queued.future.cancel()  # no-op when answered; else the drain loop skips the job
 
     async def _next_batch(self) -> list[_Queued]:
         assert self._queue is not None

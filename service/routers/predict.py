@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from service import sessions as usecases
-from service.deps import EngineDep
+from service.deps import DeadlineDep, EngineDep
 from service.graphs import frame_graph, graph_stats, window_info
 from service.routers.responses import AUTH, BODY, problems
 from service.schemas.common import ModelRef
@@ -20,8 +20,10 @@ router = APIRouter(prefix="/v1", tags=["predict"])
     summary="Predict over a window of frames without a session",
     responses=problems(*AUTH, *BODY, 503),
 )
-async def predict(request: PredictRequest, engine: EngineDep) -> PredictResponse:
-    result = await usecases.predict_window(engine, [f.to_core() for f in request.frames])
+async def predict(
+    request: PredictRequest, engine: EngineDep, deadline: DeadlineDep
+) -> PredictResponse:
+    result = await usecases.predict_window(engine, [f.to_core() for f in request.frames], deadline)
     return PredictResponse(
         collision_probability=result.collision_probability,
         uncertainty=result.uncertainty,

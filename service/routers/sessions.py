@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Response, status
 
 from service import sessions as usecases
-from service.deps import EngineDep, SessionId, StoreDep
+from service.deps import DeadlineDep, EngineDep, SessionId, StoreDep
 from service.errors import SessionNotFound
 from service.graphs import frame_graph, graph_stats, window_info
 from service.routers.responses import AUTH, BODY, problems
@@ -36,10 +36,11 @@ async def post_frame(
     frame: FrameIn,
     engine: EngineDep,
     store: StoreDep,
+    deadline: DeadlineDep,
     include_graph: Annotated[bool, Query(description="false omits the graph")] = True,
 ) -> FrameResponse:
     """The first frame creates the session; later ones need a higher ``frame_index``."""
-    prediction = await usecases.post_frame(store, engine, session_id, frame.to_core())
+    prediction = await usecases.post_frame(store, engine, session_id, frame.to_core(), deadline)
     return FrameResponse(
         session_id=session_id,
         frame_index=prediction.last.frame_index,

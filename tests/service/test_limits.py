@@ -242,7 +242,7 @@ async def test_too_many_waiting_on_one_session_is_429(make_settings) -> None:
 
 @pytest.mark.anyio
 async def test_inference_timeout_is_503(make_settings) -> None:
-    app = create_app(make_settings(inference_timeout_s=0.05))
+    app = create_app(make_settings(request_timeout_s=0.05))
     async with running(app) as client:
         gate = Gate(app)
         response = await client.post("/v1/sessions/slow/frames", json=frame(0))
@@ -405,3 +405,37 @@ async def test_a_session_being_posted_to_outlives_its_ttl_for_readers(make_setti
         gate.opened.set()
         body = (await posting).json()
         assert body["window"]["frames"] == 2  # frame 1 joined the same session
+
+
+# --------------------------------------------------------------------------- deadlines
+@pytest.mark.anyio
+async def test_one_deadline_covers_the_lock_wait_and_a_late_frame_is_not_applied(
+    make_settings,
+) -> None:
+    app = create_app(make_settings(request_timeout_s=30))
+    async with running(app) as client:
+        gate = Gate(app)
+        first = asyncio.create_task(client.post("/v1/sessions/q/frames", json=frame(0)))
+        await asyncio.to_thread(gate.entered.wait, 5)  # frame 0 holds q's lock
+        started = time.monotonic()
+        late = await client.post(
+            "/v1/sessions/q/frames", json=frame(1), headers={"X-Request-Timeout": "0.2"}
+        )
+        assert late.status_code == 503 and time.monotonic() - started < 5
+        assert late.json()["type"] == "urn:curve:problem:inference-timeout"
+        assert "retry-after" in late.headers
+        gate.opened.set()
+        assert (await first).status_code == 200
+        info = (await client.get("/v1/sessions/q")).json()
+        assert info["last_frame_index"] == 0 and info["window"]["frames"] == 1
+        retry = await client.post("/v1/sessions/q/frames", json=frame(1))
+        assert retry.status_code == 200  # the late frame was never applied: no 409
+
+
+@pytest.mark.parametrize("value", ["-1", "0", "soon"])
+def test_a_bad_request_timeout_header_is_422(client: TestClient, value: str) -> None:
+    response = client.post(
+        "/v1/sessions/h/frames", json=frame(0), headers={"X-Request-Timeout": value}
+    )
+    assert response.status_code == 422
+    assert client.get("/v1/sessions/h").status_code == 404
