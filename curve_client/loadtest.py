@@ -106,12 +106,8 @@ async def _run_process(config: LoadConfig, sessions: list[int], progress: Any) -
     return out
 
 
-def _process_main(args: tuple[LoadConfig, list[int], Any]) -> dict[str, Any]:
-    config, sessions, progress = args
-    result = asyncio.run(_run_process(config, sessions, progress))
-    return {**asdict(result), "statuses": dict(result.statuses)}
-
-
+# The shared frame counter, handed to each client process once by the pool's initializer
+# (a multiprocessing.Value cannot travel with the tasks themselves).
 _progress: Any = None
 
 
@@ -121,7 +117,10 @@ def _init_worker(progress: Any) -> None:
 
 
 def _pool_main(args: tuple[LoadConfig, list[int]]) -> dict[str, Any]:
-    return _process_main((*args, _progress))
+    """One client process: its share of the sessions, merged results as plain data."""
+    config, sessions = args
+    result = asyncio.run(_run_process(config, sessions, _progress))
+    return {**asdict(result), "statuses": dict(result.statuses)}
 
 
 def process_cpu_seconds(pids: list[int]) -> float:
