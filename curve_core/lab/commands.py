@@ -1,4 +1,4 @@
-"""The lab's ``curve`` subcommands: train, evaluate, report, plot, sim and bench.
+"""The lab's ``curve`` subcommands: train, evaluate, report, diagnose, plot, sim and bench.
 
 Flags that configure a dataclass take their defaults from it (``TrainConfig``,
 ``ProtocolSizes``, ``EvaluateJob``); nothing heavy is imported until a subcommand runs.
@@ -17,7 +17,14 @@ log = logging.getLogger(__name__)
 
 SIZE_FIELDS = ("source", "shifted", "windows_per_episode", "data_seed")
 TRAIN_FIELDS = ("epochs", "patience", "lr", "weight_decay", "batch_size")
-JOB_FIELDS = ("noise", "adaptation", "adaptation_sequences", "fine_tune_epochs", "oracle_epochs")
+JOB_FIELDS = (
+    "noise",
+    "adaptation",
+    "adaptation_sequences",
+    "fine_tune_epochs",
+    "oracle_epochs",
+    "save_models",
+)
 HELPS = {
     "source": "source-domain sequences (paper protocol) or episodes (windows protocol)",
     "shifted": "zero-shot shifted test sequences (episodes)",
@@ -33,6 +40,7 @@ HELPS = {
     "adaptation_sequences": "real_like sequences generated for adaptation",
     "fine_tune_epochs": "fine-tuning epochs per adaptation fraction (paper: 50)",
     "oracle_epochs": "epochs of the oracle trained on the full target (paper: 200)",
+    "save_models": "write each trained run's weights to OUT/models/VARIANT-seedN",
 }
 BENCHES = {
     "model-latency": "curve_core.lab.bench.model_latency",
@@ -91,6 +99,12 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
         default=True,
         help="measure the DoTA zero-shot figure (needs ../shared/data/dota)",
     )
+    parser.add_argument(
+        "--diagnostics",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="measure the cue counterfactuals and the shift decomposition (cue_effect)",
+    )
     _add_training(parser)
 
 
@@ -98,7 +112,8 @@ def _train(args: argparse.Namespace) -> int:
     from curve_core.lab.pipeline import TrainJob, train_shipped
 
     sizes, train = _sizes_and_train(args)
-    meta = train_shipped(TrainJob(args.out, args.protocol, args.seed, sizes, train, args.dota))
+    job = TrainJob(args.out, args.protocol, args.seed, sizes, train, args.dota, args.diagnostics)
+    meta = train_shipped(job)
     log.info("metrics: %s", meta["metrics"])
     return 0
 
@@ -178,6 +193,40 @@ def _report(args: argparse.Namespace) -> int:
 
 report = Command(
     "report", "merge evaluation.json files into one report", _report_arguments, _report
+)
+
+
+# ---------------------------------------------------------------------------- diagnose
+def _diagnose_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("report", type=Path, help="an evaluation.json (rewritten in place)")
+    parser.add_argument(
+        "--models",
+        type=Path,
+        nargs="*",
+        default=[],
+        help="checkpoints saved by curve evaluate (OUT/models/VARIANT-seedN.json)",
+    )
+    parser.add_argument(
+        "--checkpoint",
+        type=Path,
+        default=None,
+        help="the shipped checkpoint (the report's curve seed-0 run): measured too, and its "
+        "JSON gets cue_effect, shift_decomposition and the merged tables",
+    )
+
+
+def _diagnose(args: argparse.Namespace) -> int:
+    from curve_core.lab.diagnose import diagnose_report
+
+    diagnose_report(args.report, args.models, args.checkpoint)
+    return 0
+
+
+diagnose = Command(
+    "diagnose",
+    "cue counterfactuals and the shift decomposition on saved models, into a report",
+    _diagnose_arguments,
+    _diagnose,
 )
 
 

@@ -88,9 +88,15 @@ def to_tensors(seqs: Sequence[LabelledSequence], config: CurveConfig) -> Sequenc
     )
 
 
-def windows(preset: str, episodes: int, per_episode: int, seed: int, window: int) -> list:
-    """Service-like windows (1..window frames at random offsets) of ``episodes`` new episodes."""
-    cfg = get_preset(preset, seed=seed, window=window)
+def windows(
+    preset: str, episodes: int, per_episode: int, seed: int, window: int, **overrides: object
+) -> list:
+    """Service-like windows (1..window frames at random offsets) of ``episodes`` new episodes.
+
+    ``overrides`` change preset fields; observation-only ones (camera, weather, cue) leave the
+    physics, the labels and the window offsets as they are.
+    """
+    cfg = get_preset(preset, seed=seed, window=window, **overrides)
     return sim_sample_windows(
         generate_episodes(cfg, num_episodes=episodes),
         window=window,
@@ -101,27 +107,56 @@ def windows(preset: str, episodes: int, per_episode: int, seed: int, window: int
     )
 
 
+def window_split_counts(sizes: ProtocolSizes) -> tuple[int, int, int]:
+    """Episodes of train, val and test under the windows protocol (split 7/1/2)."""
+    n_tr, n_va = round(SPLIT[0] * sizes.source), round(SPLIT[1] * sizes.source)
+    return n_tr, n_va, sizes.source - n_tr - n_va
+
+
+def source_test(
+    protocol: str, sizes: ProtocolSizes, window: int, **overrides: object
+) -> list[LabelledSequence]:
+    """The source test split of ``protocol``, regenerated with preset ``overrides``.
+
+    Observation-only overrides give the same episodes, windows and labels as the benchmark's
+    test split, seen through another camera, weather or cue (``curve_core.lab.diagnostics``).
+    """
+    seed = sizes.data_seed
+    if protocol == "paper":
+        cfg = get_preset("source", seed=seed, num_sequences=sizes.source, **overrides)
+        src = generate_sequences(cfg)
+        return [src[i] for i in split_indices(len(src), seed)[2]]
+    if protocol == "windows":
+        n_test = window_split_counts(sizes)[2]
+        return windows("source", n_test, sizes.windows_per_episode, seed + 20, window, **overrides)
+    raise ValueError(f"unknown protocol {protocol!r}; expected 'paper' or 'windows'")
+
+
+def shifted_test(protocol: str, sizes: ProtocolSizes, window: int) -> list[LabelledSequence]:
+    """The zero-shot shifted test set of ``protocol`` (as :func:`build_benchmark` draws it)."""
+    if protocol == "paper":
+        return generate_sequences(
+            get_preset("shifted", seed=sizes.data_seed + 1, num_sequences=sizes.shifted)
+        )
+    return windows("shifted", sizes.shifted, 1, sizes.data_seed + 1, window)
+
+
 def build_benchmark(protocol: str, config: CurveConfig, sizes: ProtocolSizes) -> Benchmark:
     """Generate the data of ``protocol`` (``"paper"`` or ``"windows"``) deterministically."""
     seed, t = sizes.data_seed, config.window
     if protocol == "paper":
         src = generate_sequences(get_preset("source", seed=seed, num_sequences=sizes.source))
-        shifted = generate_sequences(
-            get_preset("shifted", seed=seed + 1, num_sequences=sizes.shifted)
-        )
         tr, va, te = split_indices(len(src), seed)
         parts = [[src[i] for i in idx] for idx in (tr, va, te)]
     elif protocol == "windows":
         # Splits are separate episode sets of one domain (seeds differ), so no episode is shared.
-        n_tr, n_va = round(SPLIT[0] * sizes.source), round(SPLIT[1] * sizes.source)
-        counts = (n_tr, n_va, sizes.source - n_tr - n_va)
         parts = [
             windows("source", n, sizes.windows_per_episode, seed + 10 * k, t)
-            for k, n in enumerate(counts)
+            for k, n in enumerate(window_split_counts(sizes))
         ]
-        shifted = windows("shifted", sizes.shifted, 1, seed + 1, t)
     else:
         raise ValueError(f"unknown protocol {protocol!r}; expected 'paper' or 'windows'")
+    shifted = shifted_test(protocol, sizes, t)
     train, val, test = (to_tensors(p, config) for p in parts)
     return Benchmark(protocol, train, val, test, to_tensors(shifted, config), sizes)
 

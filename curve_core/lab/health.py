@@ -66,7 +66,7 @@ def graph_health(model: CurveModel, data: SequenceTensors) -> dict[str, float]:
     nan = float("nan")
     return {
         "jaccard": inter / union if union else nan,
-        "type_entropy": float(-(p * p.log2()).sum()) if len(p) else nan,
+        "type_entropy": max(0.0, float(-(p * p.log2()).sum())) if len(p) else nan,
         "modal_share": float(torch.cat(shares).mean()) if shares else nan,
         "clutter_out_degree": float(degree.mean()) if len(degree) else nan,
         "clutter_silenced": float((degree == 0).double().mean()) if len(degree) else nan,

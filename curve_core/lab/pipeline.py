@@ -23,6 +23,7 @@ from curve_core.checkpoint import (
 )
 from curve_core.config import CurveConfig
 from curve_core.lab.dataset import SequenceTensors
+from curve_core.lab.diagnostics import build_diagnostic_sets, checkpoint_blocks, diagnose
 from curve_core.lab.dota import load_clips
 from curve_core.lab.evaluation import (
     adaptation,
@@ -43,9 +44,19 @@ from curve_core.lab.experiments import (
     to_tensors,
     train_run,
 )
-from curve_core.lab.health import graph_health, training_health
+from curve_core.lab.health import graph_health, relation_spread, training_health
 from curve_core.lab.progress import epoch_bar, runs_bar
-from curve_core.lab.report import ablation_table, cell, curve_rows, main_table, separation_table
+from curve_core.lab.report import (
+    ablation_table,
+    cell,
+    cue_table,
+    curve_rows,
+    health_table,
+    main_table,
+    separation_table,
+    shift_table,
+    spread_table,
+)
 from curve_core.lab.results import EvaluationReport, Row, RunRecord, Stat, VariantSummary
 from curve_core.lab.sim import generate_sequences, get_preset
 from curve_core.lab.sim.config import GENERATOR_VERSION
@@ -55,18 +66,20 @@ log = logging.getLogger(__name__)
 
 NOISE_METHODS = ("curve", "rs2g_0.25")  # the paper's noise table: CURVE vs RS2G
 ADAPTATION_METHODS = ("curve", "rs2g_0.25", "rule_based")
+CHECKPOINT_VERSION = "2.0.0"  # curve-v2: config version 2 (docs/model.md)
 
 
 @dataclass
 class TrainJob:
     """Everything ``curve train`` needs; CLI flags parse into it."""
 
-    out: Path = Path("weights/curve-v1")
+    out: Path = Path("weights/curve-v2")
     protocol: str = "windows"
     seed: int = 0
     sizes: ProtocolSizes = field(default_factory=ProtocolSizes)
     train: TrainConfig = field(default_factory=TrainConfig)
     dota: bool = True
+    diagnostics: bool = True  # cue counterfactuals and the shift decomposition
 
 
 def provenance(job_train: TrainConfig, bench: Benchmark, seconds: float, **extra: Any) -> dict:
@@ -86,6 +99,22 @@ def run_metrics(run: Run) -> dict[str, Any]:
     """The checkpoint's ``metrics`` block: the evaluation part of the run's record."""
     record = run.summary()
     return {k: record[k] for k in ("test", "shifted", "val_auc", "separation")}
+
+
+def run_health(run: Run, bench: Benchmark) -> dict[str, Any]:
+    """Issue 12's training-health figures of a run: KL and validation AUC over the epochs, the
+    train-vs-eval graph on validation, and (CURVE's graph) the spread of sigma_ij and alpha_ij
+    on source validation against zero-shot shifted frames."""
+    health: dict[str, Any] = {
+        **training_health(run.result.history),
+        **graph_health(run.model, bench.val),
+    }
+    if run.model.config.graph_builder == "curve":
+        health["relation_spread"] = {
+            "source": relation_spread(run.model, bench.val),
+            "shifted": relation_spread(run.model, bench.shifted),
+        }
+    return health
 
 
 def dota_figure(run: Run) -> dict[str, Any] | None:
@@ -120,14 +149,15 @@ def train_shipped(job: TrainJob) -> dict[str, Any]:
         "reference": reference_distribution(run.model, bench.val, f"{job.protocol} validation"),
         "ci_check": ci_check(run.model),
         # Issue 12's training-health figures: is the graph path learning, and on what graph.
-        "health": {
-            **training_health(run.result.history),
-            **graph_health(run.model, bench.val),
-        },
+        "health": run_health(run, bench),
+        "history": run.result.history,
     }
     if job.dota and (figure := dota_figure(run)) is not None:
         meta["dota_zero_shot"] = figure
-    save_checkpoint(run.model, job.out, name="curve", version="1.0.0", meta=meta)
+    if job.diagnostics:
+        sets = build_diagnostic_sets(job.protocol, config, job.sizes)
+        meta |= checkpoint_blocks(diagnose(run.model, sets), sets)
+    save_checkpoint(run.model, job.out, name="curve", version=CHECKPOINT_VERSION, meta=meta)
     return meta
 
 
@@ -147,6 +177,9 @@ class EvaluateJob:
     # Evaluate this checkpoint as the `curve` run (unless curve is retrained) and merge the
     # baselines/ablations into its JSON.
     checkpoint: Path | None = None
+    # Write every trained run's weights to <out>/models/<variant>-seed<N> (safetensors + JSON),
+    # so later evaluations (``curve diagnose``) need not retrain.
+    save_models: bool = True
 
 
 def summarise_runs(runs: list[RunRecord]) -> VariantSummary:
@@ -170,7 +203,43 @@ def summarise_runs(runs: list[RunRecord]) -> VariantSummary:
         dota_auc=mean_std(dota),
         tau=[r.tau for r in runs],
         train_seconds=[r.train_seconds for r in runs],
+        epochs_run=[r.epochs_run for r in runs],
+        best_epoch=[r.best_epoch for r in runs],
+        diagnostics=_mean_figures([flatten(r.diagnostics) for r in runs if r.diagnostics]),
+        health={
+            key: [(r.health or {}).get(key) for r in runs]
+            for key in HEALTH_KEYS
+            if any(r.health and key in r.health for r in runs)
+        },
     )
+
+
+HEALTH_KEYS = (
+    "kl_passes_epoch",
+    "low_auc_epochs",
+    "jaccard",
+    "type_entropy",
+    "clutter_out_degree",
+    "clutter_silenced",
+    "relation_spread",
+)
+
+
+def flatten(tree: dict[str, Any], prefix: str = "") -> dict[str, float]:
+    """``{"a": {"b": 1.0}}`` -> ``{"a.b": 1.0}`` (numbers only)."""
+    out: dict[str, float] = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out |= flatten(value, f"{prefix}{key}.")
+        elif isinstance(value, int | float) and not isinstance(value, bool):
+            out[f"{prefix}{key}"] = float(value)
+    return out
+
+
+def _mean_figures(per_seed: list[dict[str, float]]) -> dict[str, Stat]:
+    if not per_seed:
+        return {}
+    return {k: mean_std([f[k] for f in per_seed if k in f]) for k in per_seed[0]}
 
 
 def finalise(report: EvaluationReport) -> EvaluationReport:
@@ -241,9 +310,13 @@ def evaluate(job: EvaluateJob) -> EvaluationReport:
     )
     target = adaptation_target(job, config) if job.adaptation else None
 
-    def record(run: Run) -> None:
+    def record(run: Run, shipped: dict[str, Any] | None = None) -> None:
+        """``shipped``: the checkpoint's JSON when the run is the shipped checkpoint."""
         summary = RunRecord.from_dict(run.summary())
+        summary.health = (shipped or {}).get("health") or run_health(run, bench)
         summary.dota_zero_shot = dota_figure(run)
+        if job.save_models and shipped is None:
+            save_run_model(run, job, summary.health)
         if job.noise and run.variant in NOISE_METHODS:
             summary.noise = noise_robustness(run.model, bench.test)
         if target is not None and run.variant in ADAPTATION_METHODS:
@@ -262,7 +335,7 @@ def evaluate(job: EvaluateJob) -> EvaluationReport:
         _write(job.out, results)  # partial results survive an interrupted evaluation
 
     if job.checkpoint is not None and "curve" not in job.variants:
-        record(checkpoint_run(job.checkpoint, bench))
+        record(checkpoint_run(job.checkpoint, bench), read_checkpoint_json(job.checkpoint))
     total = len(job.variants) * len(job.seeds)
     with runs_bar(total) as bar:
         for k, (variant, seed) in enumerate(itertools.product(job.variants, job.seeds), 1):
@@ -272,6 +345,27 @@ def evaluate(job: EvaluateJob) -> EvaluationReport:
             bar.update()
     publish(finalise(results), job.out, job.checkpoint)
     return results
+
+
+def save_run_model(run: Run, job: EvaluateJob, health: dict[str, Any]) -> Path:
+    """One run's weights and record, as a checkpoint ``<out>/models/<variant>-seed<N>``."""
+    path = job.out / "models" / f"{run.variant}-seed{run.seed}"
+    meta = {
+        "provenance": {
+            "protocol": job.protocol,
+            "variant": run.variant,
+            "seed": run.seed,
+            "sizes": asdict(job.sizes),
+            "train_config": job.train.to_dict(),
+            "best_epoch": run.result.best_epoch,
+            "epochs_run": run.result.epochs_run,
+            "training_wall_seconds": round(run.result.seconds, 1),
+        },
+        "health": health,
+        "history": run.result.history,
+    }
+    save_checkpoint(run.model, path, name=run.variant, version=CHECKPOINT_VERSION, meta=meta)
+    return path
 
 
 def publish(results: EvaluationReport, out: Path, checkpoint: Path | None) -> None:
@@ -367,6 +461,26 @@ def markdown(results: EvaluationReport) -> str:
             if not math.isnan(summary[n].dota_auc["mean"])
         ),
     ]
+    parts += [
+        "",
+        "## Budgets and training health (per seed)",
+        health_table(summary, names),
+    ]
+    if any(summary[n].diagnostics for n in names):
+        parts += [
+            "",
+            "## Cue counterfactuals (source test episodes; the cue's label dependence set by hand)",
+            cue_table(summary, names),
+            "",
+            "## The shift decomposed (AUC)",
+            shift_table(summary, names),
+        ]
+    if any(summary[n].health.get("relation_spread") for n in names):
+        parts += [
+            "",
+            "## sigma_ij and alpha_ij on source validation vs shifted frames",
+            spread_table(summary, names),
+        ]
     if results.noise:
         parts += ["", "## Noise robustness (source test)", curve_rows(results.noise, "sigma")]
     if results.adaptation:

@@ -88,3 +88,122 @@ def curve_rows(rows_by_method: dict[str, list[dict[str, Any]]], key: str) -> str
             line += [cell(r[c], c) for c in MAIN_COLUMNS]
         rows.append(line)
     return table(header, rows)
+
+
+def _per_seed(values: Sequence[Any], fmt: str = "{}") -> str:
+    return ", ".join("—" if v is None else fmt.format(v) for v in values)
+
+
+def health_table(summary: dict[str, VariantSummary], variants: Sequence[str]) -> str:
+    """Budget and training health per seed (issue 12's targets: KL by epoch 10, no low epoch,
+    Jaccard >= 0.8)."""
+    rows = []
+    for name in variants:
+        if name not in summary:
+            continue
+        s, h = summary[name], summary[name].health
+        rows.append(
+            [
+                name,
+                _per_seed(s.epochs_run),
+                _per_seed(s.best_epoch),
+                _per_seed(h.get("kl_passes_epoch", [])),
+                _per_seed([None if v is None else len(v) for v in h.get("low_auc_epochs", [])]),
+                _per_seed(h.get("jaccard", []), "{:.2f}"),
+                _per_seed(h.get("type_entropy", []), "{:.2f}"),
+                _per_seed(h.get("clutter_silenced", []), "{:.2f}"),
+            ]
+        )
+    header = [
+        "Method",
+        "epochs",
+        "best epoch",
+        "KL ≥ 0.3 at epoch",
+        "epochs > 5 with val AUC < 0.5",
+        "train/eval Jaccard",
+        "type entropy (bits)",
+        "light/sign silenced",
+    ]
+    return table(header, rows)
+
+
+def logit_cell(stat: dict[str, float]) -> str:
+    """A logit difference, signed, to 3 decimals."""
+    if stat.get("n", 1) > 1:
+        return f"{stat['mean']:+.3f} ± {stat['std']:.3f}"
+    return f"{stat['mean']:+.3f}"
+
+
+CUE_COLUMNS = ("cue_independent", "cue_always", "cue_never")
+
+
+def cue_table(summary: dict[str, VariantSummary], variants: Sequence[str]) -> str:
+    """AUC on the cue counterfactuals and the cue logit effect (always minus never)."""
+    rows = []
+    for name in variants:
+        d = summary[name].diagnostics if name in summary else {}
+        if not d:
+            continue
+        rows.append(
+            [name]
+            + [cell(d[f"cue.{k}.auc"], "auc") for k in CUE_COLUMNS]
+            + [logit_cell(d["cue_logit_effect"])]
+        )
+    header = ["Method", "AUC cue 0.5/0.5", "AUC cue 1/1", "AUC cue 0/0", "cue logit effect"]
+    return table(header, rows)
+
+
+SHIFT_COLUMNS = ("camera", "weather", "cue_removed", "shifted_source_conflicts", "shifted")
+
+
+def shift_table(summary: dict[str, VariantSummary], variants: Sequence[str]) -> str:
+    """AUC on the source test split, on each part of the shift alone, and on shifted."""
+    rows = []
+    for name in variants:
+        d = summary[name].diagnostics if name in summary else {}
+        if not d:
+            continue
+        rows.append(
+            [name, cell(summary[name].test["auc"], "auc")]
+            + [cell(d[f"shift.{k}.auc"], "auc") for k in SHIFT_COLUMNS]
+        )
+    header = [
+        "Method",
+        "source test",
+        "camera only",
+        "weather only",
+        "cue removed only",
+        "shifted, source conflict types",
+        "shifted (all)",
+    ]
+    return table(header, rows)
+
+
+def spread_table(summary: dict[str, VariantSummary], variants: Sequence[str]) -> str:
+    """sigma_ij and alpha_ij (mean ± std over pairs) on source validation vs shifted, per seed."""
+    rows = []
+    for name in (n for n in variants if n in summary):
+        spreads = summary[name].health.get("relation_spread")
+        for seed, spread in zip(summary[name].seeds, spreads or [], strict=bool(spreads)):
+            if not spread:
+                continue
+            src, sh = spread["source"], spread["shifted"]
+            rows.append(
+                [
+                    f"{name} seed {seed}",
+                    f"{src['sigma_mean']:.3f} ± {src['sigma_std']:.3f}",
+                    f"{sh['sigma_mean']:.3f} ± {sh['sigma_std']:.3f}",
+                    f"{src['alpha_mean']:.3f} ± {src['alpha_std']:.3f}",
+                    f"{sh['alpha_mean']:.3f} ± {sh['alpha_std']:.3f}",
+                    f"{src['correction']:.3f} / {src['mu_norm']:.3f}",
+                ]
+            )
+    header = [
+        "Run",
+        "sigma_ij source",
+        "sigma_ij shifted",
+        "alpha_ij source",
+        "alpha_ij shifted",
+        "‖α z_s‖ / ‖mu_ij‖ source",
+    ]
+    return table(header, rows)

@@ -36,6 +36,8 @@ class RunRecord:
     dota_zero_shot: dict[str, Any] | None = None
     noise: list[Row] | None = None
     adaptation: list[Row] | None = None
+    health: dict[str, Any] | None = None  # :func:`curve_core.lab.pipeline.run_health`
+    diagnostics: dict[str, Any] | None = None  # :mod:`curve_core.lab.diagnostics`
     extra: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -62,6 +64,12 @@ class VariantSummary:
     dota_auc: Stat
     tau: list[float]
     train_seconds: list[float]
+    epochs_run: list[int] = field(default_factory=list)
+    best_epoch: list[int] = field(default_factory=list)
+    # Mean ± std of the diagnostic figures (``"cue.cue_always.auc"``, ``"cue_logit_effect"``, …)
+    # over the seeds that have them; per-seed health figures as lists.
+    diagnostics: dict[str, Stat] = field(default_factory=dict)
+    health: dict[str, list[Any]] = field(default_factory=dict)
 
 
 @dataclass
@@ -74,6 +82,7 @@ class EvaluationReport:
     sizes: dict[str, int]
     runs: list[RunRecord] = field(default_factory=list)
     merged_from: list[str] | None = None
+    diagnostic_sets: dict[str, Any] | None = None  # sizes of the sets ``curve diagnose`` used
     # Derived from the runs by ``finalise``:
     summary: dict[str, VariantSummary] = field(default_factory=dict)
     noise: dict[str, list[Row]] = field(default_factory=dict)
@@ -89,6 +98,7 @@ class EvaluationReport:
             sizes=data["sizes"],
             runs=[RunRecord.from_dict(r) for r in data["runs"]],
             merged_from=data.get("merged_from"),
+            diagnostic_sets=data.get("diagnostic_sets"),
             summary={k: VariantSummary(**v) for k, v in data.get("summary", {}).items()},
             noise=data.get("noise", {}),
             adaptation=data.get("adaptation", {}),
@@ -102,8 +112,9 @@ class EvaluationReport:
             "sizes": self.sizes,
             "runs": [r.to_dict() for r in self.runs],
         }
-        if self.merged_from is not None:
-            out["merged_from"] = self.merged_from
+        for key in ("merged_from", "diagnostic_sets"):
+            if getattr(self, key) is not None:
+                out[key] = getattr(self, key)
         if self.summary:
             out["summary"] = {name: asdict(s) for name, s in self.summary.items()}
         for key in ("noise", "adaptation"):

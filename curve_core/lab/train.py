@@ -58,6 +58,7 @@ class EvalOutputs:
     label: np.ndarray
     num_edges: np.ndarray
     num_nodes: np.ndarray
+    logit: np.ndarray | None = None  # logit of the collision probability, logits_mu[1] - [0]
 
     def metrics(self) -> dict[str, float]:
         return {
@@ -95,7 +96,7 @@ def predict(
     model.eval()
     rng = np.random.default_rng(noise_seed)
     anchors = model.config.num_anchors
-    out: dict[str, list[np.ndarray]] = {k: [] for k in ("p", "u", "y", "e", "n")}
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ("p", "u", "y", "e", "n", "z")}
     for batch in data.batches(batch_size):
         x = batch.x
         if noise_sigma > 0:
@@ -104,13 +105,15 @@ def predict(
             x = torch.from_numpy(add_box_noise(x.numpy(), noise_sigma, rng, detections.numpy()))
         output, _ = model(x, batch.node_mask, batch.frame_mask)
         out["p"].append(output.prediction.probability.numpy())
+        logits = output.prediction.logits_mu
+        out["z"].append((logits[:, 1] - logits[:, 0]).numpy())
         out["u"].append(output.prediction.uncertainty.numpy())
         out["y"].append(batch.label.numpy())
         out["e"].append(output.frames.num_edges().numpy())
         out["n"].append(output.frames.num_nodes().numpy())
     model.train(was_training)
-    p, u, y, e, n = (np.concatenate(out[k]) for k in ("p", "u", "y", "e", "n"))
-    return EvalOutputs(probability=p, uncertainty=u, label=y, num_edges=e, num_nodes=n)
+    p, u, y, e, n, z = (np.concatenate(out[k]) for k in ("p", "u", "y", "e", "n", "z"))
+    return EvalOutputs(probability=p, uncertainty=u, label=y, num_edges=e, num_nodes=n, logit=z)
 
 
 def _trainable(model: CurveModel, freeze: tuple[str, ...]) -> list[torch.nn.Parameter]:
