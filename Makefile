@@ -11,7 +11,7 @@ SUPPORTED_PYTHON := 3.11
 TORCH_INDEX ?=
 PIP := $(BIN)/python -m pip install --quiet $(if $(TORCH_INDEX),--extra-index-url $(TORCH_INDEX))
 
-.PHONY: serve test lint check-python install install-serve bench bench-model openapi docs lock clean
+.PHONY: serve test lint check-python install install-serve bench bench-model soak openapi docs lock clean
 
 $(BIN)/python:
 	@$(PYTHON) -c 'import sys; v = "%d.%d" % sys.version_info[:2]; sys.exit(None if v == "$(SUPPORTED_PYTHON)" else "Python $(SUPPORTED_PYTHON) is required; $(PYTHON) is " + v)'
@@ -32,7 +32,7 @@ $(VENV)/.dev: requirements/dev.lock pyproject.toml | $(BIN)/python
 install-serve: $(VENV)/.serve
 install: $(VENV)/.dev
 
-# Serves CURVE_CHECKPOINT (default weights/curve-v1) on CURVE_HOST:CURVE_PORT
+# Serves CURVE_CHECKPOINT (default weights/curve-v2) on CURVE_HOST:CURVE_PORT
 # (default 127.0.0.1:8000) with the in-process session store; every CURVE_* variable applies.
 serve: $(VENV)/.serve
 	$(BIN)/curve serve
@@ -56,6 +56,15 @@ bench: $(VENV)/.dev
 
 bench-model: $(VENV)/.dev
 	$(BIN)/curve bench model-latency
+
+# Soak: `curve serve` on a free loopback port (started, and stopped by PID, by the script) under
+# open-loop load at half its measured saturating rate (or SOAK_RATE frames/s) for SOAK_SECONDS
+# after a 30 s warm-up; prints errors, latency and the server's RSS, and fails on any error or an
+# RSS growth of 5 % or more. The CI form: make soak SOAK_SECONDS=60.
+SOAK_SECONDS ?= 600
+SOAK_RATE ?=
+soak: $(VENV)/.dev
+	$(BIN)/python -m curve_client.soak --seconds $(SOAK_SECONDS) $(if $(SOAK_RATE),--rate $(SOAK_RATE))
 
 # Regenerates openapi.yaml from the app (a test checks that it matches what the app serves).
 openapi: $(VENV)/.dev

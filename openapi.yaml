@@ -16,7 +16,10 @@ paths:
       tags:
       - sessions
       summary: Post one frame; get the window's prediction
-      description: The first frame creates the session; later ones need a higher ``frame_index``.
+      description: |-
+        The first frame creates the session; later ones need a higher ``frame_index``.
+
+        While the server drains (SIGTERM), existing sessions are served and a new one is 503.
       operationId: sessions-post_frame
       security:
       - APIKeyHeader: []
@@ -69,13 +72,13 @@ paths:
               schema:
                 $ref: '#/components/schemas/FrameResponse'
         '401':
-          description: No API key, or an unknown one (CURVE_API_KEYS is set)
+          description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
         '400':
-          description: 'Malformed request: the body is not JSON'
+          description: 'Malformed request: the body is not JSON, or not UTF-8 (UTF-16 and UTF-32 are refused)'
           content:
             application/problem+json:
               schema:
@@ -100,7 +103,8 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '429':
-          description: Too many requests pending for this session (Retry-After)
+          description: Too many requests pending for this session; or, for a new session, the tenant already
+            holds CURVE_TENANT_MAX_SESSIONS sessions (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -111,7 +115,7 @@ paths:
               schema:
                 type: integer
         '503':
-          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -152,7 +156,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/SessionInfo'
         '401':
-          description: No API key, or an unknown one (CURVE_API_KEYS is set)
+          description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:
             application/problem+json:
               schema:
@@ -171,7 +175,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '503':
-          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -207,7 +211,7 @@ paths:
         '204':
           description: Successful Response
         '401':
-          description: No API key, or an unknown one (CURVE_API_KEYS is set)
+          description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:
             application/problem+json:
               schema:
@@ -226,7 +230,8 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '429':
-          description: Too many requests pending for this session (Retry-After)
+          description: Too many requests pending for this session; or, for a new session, the tenant already
+            holds CURVE_TENANT_MAX_SESSIONS sessions (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -237,7 +242,7 @@ paths:
               schema:
                 type: integer
         '503':
-          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -278,7 +283,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/SessionGraph'
         '401':
-          description: No API key, or an unknown one (CURVE_API_KEYS is set)
+          description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:
             application/problem+json:
               schema:
@@ -297,7 +302,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '503':
-          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -342,13 +347,13 @@ paths:
               schema:
                 $ref: '#/components/schemas/PredictResponse'
         '401':
-          description: No API key, or an unknown one (CURVE_API_KEYS is set)
+          description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
         '400':
-          description: 'Malformed request: the body is not JSON'
+          description: 'Malformed request: the body is not JSON, or not UTF-8 (UTF-16 and UTF-32 are refused)'
           content:
             application/problem+json:
               schema:
@@ -367,7 +372,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '503':
-          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -391,13 +396,13 @@ paths:
               schema:
                 $ref: '#/components/schemas/ModelInfo'
         '401':
-          description: No API key, or an unknown one (CURVE_API_KEYS is set)
+          description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
         '503':
-          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
           headers:
             Retry-After:
               description: seconds to wait
@@ -434,7 +439,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/ModelMetadata'
         '401':
-          description: No API key, or an unknown one (CURVE_API_KEYS is set)
+          description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:
             application/problem+json:
               schema:
@@ -446,7 +451,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '503':
-          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -492,7 +497,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/ModelMetadata'
         '401':
-          description: No API key, or an unknown one (CURVE_API_KEYS is set)
+          description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:
             application/problem+json:
               schema:
@@ -504,7 +509,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '503':
-          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -544,7 +549,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/ModelReady'
         '401':
-          description: No API key, or an unknown one (CURVE_API_KEYS is set)
+          description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:
             application/problem+json:
               schema:
@@ -556,7 +561,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '503':
-          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -602,7 +607,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/ModelReady'
         '401':
-          description: No API key, or an unknown one (CURVE_API_KEYS is set)
+          description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:
             application/problem+json:
               schema:
@@ -614,7 +619,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '503':
-          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -645,7 +650,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/Liveness'
         '503':
-          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
           headers:
             Retry-After:
               description: seconds to wait
@@ -669,7 +674,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/Readiness'
         '503':
-          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
           headers:
             Retry-After:
               description: seconds to wait
@@ -706,7 +711,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/ServerLive'
         '503':
-          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
           headers:
             Retry-After:
               description: seconds to wait
@@ -730,7 +735,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/ServerReady'
         '503':
-          description: Overloaded, session capacity reached, or not ready (Retry-After)
+          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
           headers:
             Retry-After:
               description: seconds to wait
@@ -1649,12 +1654,12 @@ components:
   securitySchemes:
     APIKeyHeader:
       type: apiKey
-      description: one of CURVE_API_KEYS (when set)
+      description: one of the keys of CURVE_API_KEYS or CURVE_API_KEY_FILE (when set)
       in: header
       name: X-API-Key
     HTTPBearer:
       type: http
-      description: one of CURVE_API_KEYS (when set)
+      description: one of the keys of CURVE_API_KEYS or CURVE_API_KEY_FILE (when set)
       scheme: bearer
 tags:
 - name: sessions

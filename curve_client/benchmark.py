@@ -111,7 +111,7 @@ def model_work(repeats: int = 200) -> dict[str, float]:
     from curve_core.frame_json import frame_from_json, synthetic_frame
 
     torch.set_num_threads(1)
-    checkpoint = load_checkpoint(ROOT / "weights" / "curve-v1")
+    checkpoint = load_checkpoint(ROOT / "weights" / "curve-v2")
     model, t = checkpoint.model.eval(), checkpoint.config.window
     rng = np.random.default_rng(0)
     frames: list[Frame] = [frame_from_json(synthetic_frame(rng, i, 10)) for i in range(t)]

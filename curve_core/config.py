@@ -19,6 +19,7 @@ EdgeTyping = Literal["soft", "one", "argmax"]
 TauSelection = Literal["fixed", "validation"]
 GateInput = Literal["log_sigma", "sigma"]
 NodeVariance = Literal["unit", "learned"]
+Readout = Literal["all", "senders"]
 CONFIG_VERSION = 2
 
 # What every field added in config version 2 meant in version 1 (curve-v1). A checkpoint whose
@@ -39,6 +40,7 @@ LEGACY_V1: dict[str, Any] = {
     "gate_input": "sigma",
     "logvar_bias_init": 0.0,
     "kl_free_bits": 0.0,
+    "readout": "all",
 }
 
 
@@ -116,6 +118,10 @@ class CurveConfig:
     gcn_hidden: int = 64
     gcn_layers: int = 2
     pool_ratio: float = 0.5  # SAGPool keeps ceil(ratio * N) nodes
+    # "all": SAGPool chooses among every node (the paper); "senders": only among nodes that
+    # send >= 1 kept edge, so a node pruning cut off from every receiver leaves the readout
+    # too (docs/model.md: with "all" the cue reaches the decision through the readout alone).
+    readout: Readout = "all"
 
     # --- temporal + head (RS2G lstm_attn) ----------------------------------------------------
     temporal_in: int = 50  # Linear(gcn_hidden -> 50) before the LSTM
@@ -184,6 +190,7 @@ class CurveConfig:
             "tau_selection": ("fixed", "validation"),
             "gate_input": ("log_sigma", "sigma"),
             "node_variance": ("unit", "learned"),
+            "readout": ("all", "senders"),
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:

@@ -8,14 +8,26 @@ recent values seen in production:
   ``bin_edges`` taken from those quantiles and the reference's ``fractions`` per bin;
 - :func:`psi` -- the population stability index over the reference's bins;
 - :func:`ks_distance` -- the Kolmogorov-Smirnov distance to the reference CDF, interpolated
-  linearly between its quantiles.
+  linearly between its quantiles;
+- :func:`rebin` -- the reference with another number of equal-frequency bins, from its
+  quantiles;
+- :func:`drift_test` -- the decision: PSI and KS against critical values for the *effective*
+  sample size (:class:`DriftRule`), since consecutive predictions of one session are not
+  independent;
+- :func:`mean_test` -- the shift of a window's mean against the reference's
+  (:class:`MeanRule`), the service's test of the collision-probability stream.
 
-Pure numpy, no state: the service keeps the sliding window and the gauges.
+Pure numpy; :class:`DriftWindow` and :class:`MeanWindow` hold the recent values, the service
+adds the gauges.
 """
 
 from __future__ import annotations
 
+import math
+from collections import deque
 from collections.abc import Sequence
+from dataclasses import dataclass
+from statistics import NormalDist
 from typing import Any
 
 import numpy as np
@@ -60,9 +72,9 @@ def summarise(values: Sequence[float] | np.ndarray, num_bins: int = 20) -> dict[
         num_bins (int, optional): equal-frequency bins for :func:`psi` (default: 20).
 
     Returns:
-        ``{"n", "mean", "quantiles", "bin_edges", "fractions"}``: ``quantiles`` has 101 values
-        (the 0 %, 1 %, ..., 100 % quantiles, numpy's linear interpolation); ``bin_edges`` are the
-        ``num_bins + 1`` quantiles at ``0, 100 / num_bins, ..., 100`` % interpolated from
+        ``{"n", "mean", "std", "quantiles", "bin_edges", "fractions"}``: ``quantiles`` has 101
+        values (the 0 %, 1 %, ..., 100 % quantiles, numpy's linear interpolation); ``bin_edges``
+        are the ``num_bins + 1`` quantiles at ``0, 100 / num_bins, ..., 100`` % interpolated from
         ``quantiles``, with repeated edges (ties in the sample) dropped, so there may be fewer
         bins; ``fractions`` are the sample's fractions per bin (they sum to 1).
     """
@@ -77,6 +89,7 @@ def summarise(values: Sequence[float] | np.ndarray, num_bins: int = 20) -> dict[
     return {
         "n": int(arr.size),
         "mean": float(arr.mean()),
+        "std": float(arr.std()),
         "quantiles": [float(q) for q in quantiles],
         "bin_edges": [float(e) for e in edges],
         "fractions": [float(f) for f in bin_fractions(edges, arr)],
@@ -145,4 +158,352 @@ def ks_distance(reference_summary: dict[str, Any], values: Sequence[float] | np.
     return float(max(right.max(), left.max()))
 
 
-__all__ = ["bin_fractions", "bin_index", "ks_distance", "psi", "summarise"]
+def rebin(reference_summary: dict[str, Any], num_bins: int) -> dict[str, Any]:
+    """The summary with ``num_bins`` equal-frequency bins taken from its 101 quantiles.
+
+    ``bin_edges`` are the quantiles at ``0, 100 / num_bins, ..., 100`` % (interpolated, repeated
+    edges dropped, as :func:`summarise` does); ``fractions`` are the reference CDF of
+    :func:`ks_distance` over the bins of :func:`bin_index` (left limits at the inner edges, the
+    outer bins open), so they sum to 1 and need no access to the reference sample.
+    """
+    if num_bins < 1:
+        raise ValueError(f"num_bins must be >= 1, got {num_bins}")
+    quantiles = np.asarray(reference_summary["quantiles"], dtype=np.float64)
+    percent = np.linspace(0.0, 100.0, num_bins + 1)
+    edges = np.unique(np.interp(percent, np.linspace(0.0, 100.0, len(quantiles)), quantiles))
+    if len(edges) == 1:
+        edges = np.array([edges[0], edges[0]])
+    below = _reference_cdf(quantiles, edges[1:-1], "left")  # P(X < e_k), k = 1..K-1
+    fractions = np.diff(np.concatenate([[0.0], below, [1.0]]))
+    return {
+        **reference_summary,
+        "bin_edges": [float(e) for e in edges],
+        "fractions": [float(f) for f in fractions],
+    }
+
+
+def chi2_quantile(p: float, dof: int) -> float:
+    """The ``p`` quantile of chi-square with ``dof`` degrees of freedom (Wilson-Hilferty).
+
+    .. math::
+        \\chi^2_{k, p} \\approx k \\left(1 - \\frac{2}{9k} + z_p \\sqrt{\\frac{2}{9k}}\\right)^3
+
+    where :math:`z_p` is the standard normal quantile; within 2 % of the exact value for
+    ``dof >= 3`` and ``p`` up to 0.9999, and above it (28.06 for ``k = 9``, ``p = 0.999``,
+    exact 27.88), so a critical value errs towards fewer alarms.
+    """
+    if dof < 1 or not 0.0 < p < 1.0:
+        raise ValueError(f"need dof >= 1 and 0 < p < 1, got dof={dof}, p={p}")
+    h = 2.0 / (9.0 * dof)
+    return dof * max(1.0 - h + NormalDist().inv_cdf(p) * math.sqrt(h), 0.0) ** 3
+
+
+@dataclass(frozen=True)
+class DriftRule:
+    """When a window of recent values has drifted from the reference.
+
+    A window of ``n`` predictions is worth ``n_eff = n / frames_per_sample`` independent values
+    (the reference ``m_eff = reference n / frames_per_sample``): a session posts consecutive
+    frames whose windows share up to ``T - 1`` frames. Drift is flagged when a statistic is
+    both *significant* at level ``alpha`` for that effective size and *material*:
+
+    .. math::
+        \\mathrm{PSI} > \\max\\left(\\psi_0, \\chi^2_{K-1, 1-\\alpha}
+            \\left(\\tfrac{1}{n_{eff}} + \\tfrac{1}{m_{eff}}\\right)\\right)
+        \\quad\\text{or}\\quad
+        D > \\max\\left(D_0, c_\\alpha \\sqrt{\\tfrac{1}{n_{eff}} + \\tfrac{1}{m_{eff}}}\\right)
+
+    where :math:`K` is ``num_bins`` (PSI is, to second order, Pearson's chi-square over
+    :math:`n_{eff}`), :math:`c_\\alpha = \\sqrt{-\\ln(\\alpha / 2) / 2}` the asymptotic two-sample
+    Kolmogorov-Smirnov constant, :math:`\\psi_0` ``psi_threshold`` and :math:`D_0`
+    ``ks_threshold`` the smallest shifts worth an alarm.
+
+    Why these defaults (``service/settings.py`` holds the service's), measured with
+    ``python -m curve_core.lab.reference_calibration --checkpoint CKPT``: the reference replayed
+    from 600 validation episodes as sessions of 10 frames (measured ``frames_per_sample``, the
+    larger of the CDF's and the mean's design effect: 9.2 on curve-v1, 9.0 on curve-v2), 20
+    ``source`` seeds of 100 replayed sessions (1,000 predictions) each, 10 ``shifted`` seeds,
+    a 500-prediction window evaluated every 25 from 200 on. The service tests uncertainty
+    with this rule at ``alpha / 2`` and the collision probability's mean with
+    :class:`MeanRule` at ``alpha / 2`` (Bonferroni, ``alpha`` 1e-3 in all); first flagged at
+    (predictions, shifted seeds 1000..1009):
+
+    - PSI/KS of uncertainty alone at ``alpha`` 1e-3: curve-v1 0/20 ``source`` flagged,
+      shifted all at 200; curve-v2 0/20, shifted at 225, 450, 850, 275, 750, never, 225,
+      200, 250, never;
+    - PSI/KS of uncertainty and of the probability at ``alpha / 2`` each: curve-v2 as bad;
+    - PSI/KS/mean of both streams at ``alpha / 6`` each: curve-v2 0/20, shifted worst at 500;
+    - the probability mean alone at ``alpha`` 1e-3: curve-v1 1/20 ``source`` flagged;
+    - **the service's**, uncertainty PSI/KS at ``alpha / 2`` and the probability mean at
+      ``alpha / 2`` (``threshold`` 0.05; 0 to 0.12 gave the same): curve-v1 0/20, shifted all
+      at 200; curve-v2 0/20, shifted at 200, 200, 475, 200, 350, 325, 200, 200, 200, 425.
+
+    Evaluating every 10 instead of 25 flags one curve-v1 ``source`` seed (at 690, the
+    uncertainty test), so ``refresh_every`` stays 25. The margins on curve-v2 are thin: the
+    worst ``source`` window's probability z is 2.9 against the limit 3.5, and shifted seed 1002
+    passes it only at 475 (z 3.54), because 50 sessions of 10 correlated frames are worth ~55
+    values. KS and PSI of the probability add little beside its mean (on curve-v2 they
+    follow uncertainty's: the two outputs move together).
+
+    Before (for this rule alone, measured on curve-v1 with the CDF design effect 8.4): the
+    rule before issue 11 (PSI > 0.25 or KS > 0.2, 20 bins, from 100 predictions, no
+    correction: ``--bins 20 --frames-per-sample 1 --alpha 0.99 --min-samples 100``) flagged
+    all 20 ``source`` seeds at 100 predictions; ``frames_per_sample`` 5 flagged 2 of 20.
+
+    ``num_bins`` 10 keeps two effective values per bin at 200 predictions (the chi-square
+    approximation's floor), and ``min_samples`` 200 is where that holds.
+
+    Args:
+        num_bins (int, optional): equal-frequency PSI bins, :func:`rebin` (default: 10).
+        frames_per_sample (float, optional): predictions worth one independent value
+            (default: 10.0).
+        alpha (float, optional): false-alarm level of one evaluation (default: 1e-3).
+        psi_threshold (float, optional): smallest PSI flagged (default: 0.25).
+        ks_threshold (float, optional): smallest KS distance flagged (default: 0.2).
+    """
+
+    num_bins: int = 10
+    frames_per_sample: float = 10.0
+    alpha: float = 1e-3
+    psi_threshold: float = 0.25
+    ks_threshold: float = 0.2
+
+    def __post_init__(self) -> None:
+        if self.num_bins < 2:
+            raise ValueError(f"num_bins must be >= 2, got {self.num_bins}")
+        if self.frames_per_sample < 1.0:
+            raise ValueError(f"frames_per_sample must be >= 1, got {self.frames_per_sample}")
+        if not 0.0 < self.alpha < 1.0:
+            raise ValueError(f"alpha must be in (0, 1), got {self.alpha}")
+
+    @classmethod
+    def for_reference(
+        cls, reference_summary: dict[str, Any], frames_per_sample: float | None = None, **rule: Any
+    ) -> DriftRule:
+        """The rule with ``frames_per_sample`` if given, else the reference's measured one
+        (``reference_summary["frames_per_sample"]``, :mod:`curve_core.lab.reference`), else the
+        default; ``rule`` sets the other fields."""
+        if frames_per_sample is None:
+            frames_per_sample = reference_summary.get("frames_per_sample")
+        if frames_per_sample is None:
+            frames_per_sample = cls.frames_per_sample
+        return cls(frames_per_sample=max(float(frames_per_sample), 1.0), **rule)
+
+    def effective(self, n: int) -> float:
+        """Independent values ``n`` predictions are worth (at least 1)."""
+        return max(n / self.frames_per_sample, 1.0)
+
+    def psi_critical(self, n: int, reference_n: int, bins: int) -> float:
+        """PSI above which ``n`` values differ from ``reference_n`` at level ``alpha``."""
+        scale = 1.0 / self.effective(n) + 1.0 / self.effective(reference_n)
+        return chi2_quantile(1.0 - self.alpha, max(bins - 1, 1)) * scale
+
+    def ks_critical(self, n: int, reference_n: int) -> float:
+        """KS distance above which ``n`` values differ from ``reference_n`` at level ``alpha``."""
+        scale = 1.0 / self.effective(n) + 1.0 / self.effective(reference_n)
+        return math.sqrt(-math.log(self.alpha / 2.0) / 2.0) * math.sqrt(scale)
+
+
+@dataclass(frozen=True)
+class DriftTest:
+    """One evaluation of :func:`drift_test`: the statistics and what they were held against."""
+
+    n: int
+    psi: float
+    ks: float
+    psi_limit: float  # max(psi_threshold, critical PSI)
+    ks_limit: float  # max(ks_threshold, critical KS)
+
+    @property
+    def detected(self) -> bool:
+        return self.psi > self.psi_limit or self.ks > self.ks_limit
+
+
+def drift_test(
+    reference_summary: dict[str, Any], values: Sequence[float] | np.ndarray, rule: DriftRule
+) -> DriftTest:
+    """PSI and KS distance of ``values`` against the reference, decided by ``rule``.
+
+    ``reference_summary`` is used as given (its bins included): pass it through
+    :func:`rebin` with ``rule.num_bins`` once, not per call.
+    """
+    arr = _as_values(values)
+    bins, ref_n = len(reference_summary["fractions"]), int(reference_summary["n"])
+    return DriftTest(
+        n=len(arr),
+        psi=psi(reference_summary, arr),
+        ks=ks_distance(reference_summary, arr),
+        psi_limit=max(rule.psi_threshold, rule.psi_critical(len(arr), ref_n, bins)),
+        ks_limit=max(rule.ks_threshold, rule.ks_critical(len(arr), ref_n)),
+    )
+
+
+def reference_std(reference_summary: dict[str, Any]) -> float:
+    """The reference's standard deviation: its ``std``, else that of the distribution
+    :func:`ks_distance` reads (uniform between consecutive quantiles), for summaries written
+    before ``std`` was kept."""
+    if "std" in reference_summary:
+        return float(reference_summary["std"])
+    q = np.asarray(reference_summary["quantiles"], dtype=np.float64)
+    lo, hi = q[:-1], q[1:]  # each segment holds 1 / (len(q) - 1) of the mass, uniformly
+    mean = float(np.mean((lo + hi) / 2.0))
+    second = float(np.mean((lo * lo + lo * hi + hi * hi) / 3.0))
+    return math.sqrt(max(second - mean * mean, 0.0))
+
+
+@dataclass(frozen=True)
+class MeanRule:
+    """When a window's mean has moved from the reference's: a two-sided z-test for the
+    effective sample size, and a materiality threshold.
+
+    .. math::
+        |\\bar x - \\mu| > \\max\\left(\\delta_0, z_{1-\\alpha/2}\\, \\sigma
+            \\sqrt{\\tfrac{1}{n_{eff}} + \\tfrac{1}{m_{eff}}}\\right)
+
+    where :math:`\\mu, \\sigma` are the reference's mean and standard deviation
+    (:func:`reference_std`), :math:`n_{eff}, m_{eff}` as in :class:`DriftRule` and
+    :math:`\\delta_0` ``threshold``. The service applies it to the collision probability,
+    whose mean is the predicted positive rate: a change of the traffic's conflict rate moves
+    it first (the ``shifted`` preset: about 44 % positive against 15 % in ``source``), where
+    KS and PSI of the whole distribution, spread over its shape, need more sessions.
+
+    Args:
+        frames_per_sample (float, optional): predictions worth one independent value
+            (default: 10.0).
+        alpha (float, optional): false-alarm level of one evaluation (default: 5e-4).
+        threshold (float, optional): smallest shift of the mean flagged (default: 0.05).
+    """
+
+    frames_per_sample: float = 10.0
+    alpha: float = 5e-4
+    threshold: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.frames_per_sample < 1.0:
+            raise ValueError(f"frames_per_sample must be >= 1, got {self.frames_per_sample}")
+        if not 0.0 < self.alpha < 1.0:
+            raise ValueError(f"alpha must be in (0, 1), got {self.alpha}")
+        if self.threshold < 0.0:
+            raise ValueError(f"threshold must be >= 0, got {self.threshold}")
+
+    def effective(self, n: int) -> float:
+        """Independent values ``n`` predictions are worth (at least 1)."""
+        return max(n / self.frames_per_sample, 1.0)
+
+    def critical(self, n: int, reference_n: int, std: float) -> float:
+        """Shift of the mean above which ``n`` values differ from ``reference_n`` at ``alpha``."""
+        scale = 1.0 / self.effective(n) + 1.0 / self.effective(reference_n)
+        return NormalDist().inv_cdf(1.0 - self.alpha / 2.0) * std * math.sqrt(scale)
+
+
+@dataclass(frozen=True)
+class MeanTest:
+    """One evaluation of :func:`mean_test`."""
+
+    n: int
+    mean: float
+    shift: float  # mean - reference mean
+    limit: float  # max(threshold, critical shift)
+
+    @property
+    def detected(self) -> bool:
+        return abs(self.shift) > self.limit
+
+
+def mean_test(
+    reference_summary: dict[str, Any], values: Sequence[float] | np.ndarray, rule: MeanRule
+) -> MeanTest:
+    """The shift of ``values``' mean from the reference's, decided by ``rule``."""
+    arr = _as_values(values)
+    mean = float(arr.mean())
+    critical = rule.critical(
+        len(arr), int(reference_summary["n"]), reference_std(reference_summary)
+    )
+    return MeanTest(
+        n=len(arr),
+        mean=mean,
+        shift=mean - float(reference_summary["mean"]),
+        limit=max(rule.threshold, critical),
+    )
+
+
+class DriftWindow:
+    """The last ``window`` values and :func:`drift_test` on them against one reference.
+
+    Args:
+        reference_summary (dict): :func:`summarise` of the reference (rebinned here to
+            ``rule.num_bins``).
+        rule (DriftRule): the decision.
+        window (int): recent values kept.
+        min_samples (int): values needed before :meth:`test` decides (at most ``window``).
+    """
+
+    def __init__(
+        self, reference_summary: dict[str, Any], rule: DriftRule, *, window: int, min_samples: int
+    ) -> None:
+        if window < 1:
+            raise ValueError(f"window must be >= 1, got {window}")
+        self.reference = rebin(reference_summary, rule.num_bins)
+        self.rule = rule
+        self.min_samples = max(1, min(min_samples, window))
+        self.values: deque[float] = deque(maxlen=window)
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+    def append(self, value: float) -> None:
+        self.values.append(float(value))
+
+    def test(self) -> DriftTest | None:
+        """The rule's verdict on the window; ``None`` while it holds fewer than ``min_samples``."""
+        if len(self.values) < self.min_samples:
+            return None
+        recent = np.fromiter(self.values, dtype=np.float64, count=len(self.values))
+        return drift_test(self.reference, recent, self.rule)
+
+
+class MeanWindow:
+    """The last ``window`` values and :func:`mean_test` on them (as :class:`DriftWindow`)."""
+
+    def __init__(
+        self, reference_summary: dict[str, Any], rule: MeanRule, *, window: int, min_samples: int
+    ) -> None:
+        if window < 1:
+            raise ValueError(f"window must be >= 1, got {window}")
+        self.reference = reference_summary
+        self.rule = rule
+        self.min_samples = max(1, min(min_samples, window))
+        self.values: deque[float] = deque(maxlen=window)
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+    def append(self, value: float) -> None:
+        self.values.append(float(value))
+
+    def test(self) -> MeanTest | None:
+        """The rule's verdict on the window; ``None`` while it holds fewer than ``min_samples``."""
+        if len(self.values) < self.min_samples:
+            return None
+        recent = np.fromiter(self.values, dtype=np.float64, count=len(self.values))
+        return mean_test(self.reference, recent, self.rule)
+
+
+__all__ = [
+    "DriftRule",
+    "DriftTest",
+    "DriftWindow",
+    "MeanRule",
+    "MeanTest",
+    "MeanWindow",
+    "bin_fractions",
+    "bin_index",
+    "chi2_quantile",
+    "drift_test",
+    "ks_distance",
+    "mean_test",
+    "psi",
+    "rebin",
+    "reference_std",
+    "summarise",
+]

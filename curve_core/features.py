@@ -94,6 +94,25 @@ def geometry(boxes: np.ndarray) -> np.ndarray:
     return np.concatenate([boxes, wh], axis=1)
 
 
+def detection_boxes(detections: Sequence[Detection]) -> np.ndarray:
+    """Pixel boxes ``float64 (M, 4)`` of ``detections``; raises :class:`FeatureError` for a bbox
+    that is not four finite numbers with ``xL <= xR`` and ``yT <= yB``."""
+    if not detections:
+        return np.zeros((0, 4))
+    try:
+        boxes = np.array([d.bbox for d in detections], dtype=np.float64)
+    except (TypeError, ValueError) as exc:  # ragged or not numbers
+        raise FeatureError("a bbox must be four numbers (xL, yT, xR, yB)") from exc
+    if boxes.shape != (len(detections), 4):
+        raise FeatureError(f"a bbox must be four numbers (xL, yT, xR, yB), not {boxes.shape[1:]}")
+    ordered = (boxes[:, 2] >= boxes[:, 0]) & (boxes[:, 3] >= boxes[:, 1])  # False for NaN
+    bad = np.flatnonzero(~(np.isfinite(boxes).all(axis=1) & ordered))
+    if bad.size:
+        k = int(bad[0])
+        raise FeatureError(f"detections[{k}].bbox {boxes[k].tolist()} is not finite and ordered")
+    return boxes
+
+
 def frame_features(frame: Frame, anchors: Sequence[Anchor]) -> np.ndarray:
     """Features of one frame, anchors first.
 
@@ -107,7 +126,7 @@ def frame_features(frame: Frame, anchors: Sequence[Anchor]) -> np.ndarray:
     if frame.width <= 0 or frame.height <= 0:
         raise FeatureError(f"image size must be positive, got {frame.width}x{frame.height}")
     scale = np.array([frame.width, frame.height, frame.width, frame.height], dtype=np.float64)
-    det_boxes = np.array([d.bbox for d in frame.detections], dtype=np.float64).reshape(-1, 4)
+    det_boxes = detection_boxes(frame.detections)
     boxes = np.concatenate(
         [np.array([a.box for a in anchors], dtype=np.float64).reshape(-1, 4), det_boxes / scale]
     )

@@ -24,9 +24,8 @@ def _serve_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _serve(args: argparse.Namespace) -> int:
     try:
-        import uvicorn
-
         from service.main import create_app
+        from service.server import serve
         from service.settings import Settings
     except ImportError as exc:  # pragma: no cover - depends on the installed extras
         log.error("serving needs the serve extra (pip install -e '.[serve]'): %s", exc)
@@ -35,15 +34,8 @@ def _serve(args: argparse.Namespace) -> int:
     overrides = {key: value for key, value in given.items() if value is not None}
     settings = Settings(**overrides)  # the rest (and defaults for these) from CURVE_* variables
     log.info("serving %s on %s:%d", settings.checkpoint, settings.host, settings.port)
-    uvicorn.run(
-        create_app(settings),
-        host=settings.host,
-        port=settings.port,
-        log_level=settings.log_level,
-        access_log=settings.access_log,
-        timeout_graceful_shutdown=5,
-    )
-    return 0
+    # Limits, timeouts and the drain on SIGTERM: service/server.py.
+    return serve(create_app(settings), settings)
 
 
 serve = Command(

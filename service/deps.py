@@ -7,11 +7,12 @@ a thread hand-off per request each (measured: the largest item of the per-frame 
 from __future__ import annotations
 
 import asyncio
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import Depends, Header, Path, Request, Security
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 
+from service.drain import Drain
 from service.engine import Engine
 from service.errors import NotReady
 from service.metrics import ServiceMetrics
@@ -71,6 +72,45 @@ EngineDep = Annotated[Engine, Depends(get_engine)]
 StoreDep = Annotated[SessionStore, Depends(get_store)]
 MetricsDep = Annotated[ServiceMetrics, Depends(get_metrics)]
 
+
+async def get_drain(request: Request) -> Drain:
+    return request.app.state.drain
+
+
+DrainDep = Annotated[Drain, Depends(get_drain)]
+
+
+# The detection cap, before the schema: FastAPI parses the JSON body (``request.json()``, kept on
+# the request) before it solves the dependencies, and validates the body against the schema
+# after them. Counting on the parsed JSON spares the validation of every detection of a frame
+# that is refused anyway: 12,000 detections (636 KB) got their 422 after 184-208 ms of event
+# loop, now after 12-17 ms, mostly ``json.loads`` (bounded by CURVE_MAX_BODY_BYTES).
+def _check_counts(engine: Engine, frames: Any) -> None:
+    for k, frame in enumerate(frames if isinstance(frames, list) else ()):
+        detections = frame.get("detections") if isinstance(frame, dict) else None
+        if isinstance(detections, list):
+            index = frame.get("frame_index")
+            engine.limits.check_count(index if type(index) is int else k, len(detections))
+
+
+async def _json_body(request: Request) -> Any:
+    try:
+        return await request.json()
+    except ValueError:  # not JSON (or not UTF-8): the route's own parse answers it
+        return None
+
+
+async def cap_frame_detections(request: Request, engine: EngineDep) -> None:
+    """422 for a frame body over ``CURVE_MAX_DETECTIONS``, before its detections are validated."""
+    _check_counts(engine, [await _json_body(request)])
+
+
+async def cap_window_detections(request: Request, engine: EngineDep) -> None:
+    """422 for a ``{"frames": [...]}`` body with a frame over the cap, before validation."""
+    body = await _json_body(request)
+    _check_counts(engine, body.get("frames") if isinstance(body, dict) else None)
+
+
 SessionId = Annotated[
     str,
     Path(
@@ -82,10 +122,9 @@ SessionId = Annotated[
     ),
 ]
 
-_api_key_header = APIKeyHeader(
-    name="X-API-Key", auto_error=False, description="one of CURVE_API_KEYS (when set)"
-)
-_bearer = HTTPBearer(auto_error=False, description="one of CURVE_API_KEYS (when set)")
+_KEY_DESCRIPTION = "one of the keys of CURVE_API_KEYS or CURVE_API_KEY_FILE (when set)"
+_api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False, description=_KEY_DESCRIPTION)
+_bearer = HTTPBearer(auto_error=False, description=_KEY_DESCRIPTION)
 
 
 async def api_key_schemes(

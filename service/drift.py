@@ -1,37 +1,60 @@
-"""Uncertainty drift: a sliding window of recent uncertainties against the checkpoint reference."""
+"""Drift of the service's answers: recent uncertainties and collision probabilities against the
+checkpoint's reference."""
 
 from __future__ import annotations
 
 import logging
-from collections import deque
 from typing import Any
 
-import numpy as np
-
-from curve_core.drift import ks_distance, psi
+from curve_core.drift import DriftRule, DriftTest, DriftWindow, MeanRule, MeanTest, MeanWindow
 from service.metrics import ServiceMetrics
+from service.settings import Settings
 
 log = logging.getLogger(__name__)
 
+PROBABILITY_STATISTIC = "probability_mean_shift"  # label of the probability's gauge
+
 
 class DriftMonitor:
-    """Keeps the last ``window`` uncertainties and publishes PSI and KS distance as gauges.
+    """Keeps the last ``window`` answers and publishes their distance to the reference.
 
-    ``curve_uncertainty_drift_detected`` is 1 while PSI or KS is above its threshold, once at
-    least ``min_samples`` values were seen; without a reference (an old checkpoint) the gauges
-    stay at 0. The statistics are recomputed every ``refresh_every`` values and at every
-    ``/metrics`` scrape (:meth:`refresh`), not per prediction: over a 500-value window they cost
-    about as much as a model step.
+    Two tests, Bonferroni: ``alpha`` is split between them (``alpha / 2`` each; all of it for
+    uncertainty alone when the reference has no ``collision_probability``):
+
+    - the uncertainties' PSI and KS distance, :func:`curve_core.drift.drift_test`, gauges
+      ``curve_uncertainty_drift{statistic="psi"}`` and ``{statistic="ks"}``;
+    - the shift of the collision probabilities' mean, :func:`curve_core.drift.mean_test`,
+      gauge ``curve_uncertainty_drift{statistic="probability_mean_shift"}`` (window mean minus
+      reference mean, signed).
+
+    ``curve_uncertainty_drift_detected`` is 1 while either test flags the window (a
+    statistic above both its materiality threshold and its critical value for the window's
+    effective size, :class:`curve_core.drift.DriftRule`, :class:`curve_core.drift.MeanRule`),
+    once at least ``min_samples`` answers were seen: the service's input/output distribution
+    drifted. Without a reference (an old checkpoint) the gauges stay at 0. The statistics are
+    recomputed every ``refresh_every`` answers and at every ``/metrics`` scrape
+    (:meth:`refresh`), not per prediction: over a 500-value window they cost about as much as
+    a model step. The measurement behind the split and the defaults is in
+    :class:`curve_core.drift.DriftRule`'s docstring.
 
     Args:
         reference (dict, optional): :func:`curve_core.drift.summarise` of the reference
             uncertainties (the checkpoint's ``reference["uncertainty"]``).
         metrics (ServiceMetrics): where the gauges live.
-        window (int): recent values kept (default in settings: 500).
-        min_samples (int): values needed before drift is evaluated.
-        psi_threshold (float): PSI above which drift is flagged.
-        ks_threshold (float): KS distance above which drift is flagged.
-        refresh_every (int): values between two recomputations (default: 25).
+        window (int): recent answers kept (default in settings: 500).
+        min_samples (int): answers needed before drift is evaluated.
+        psi_threshold (float): smallest PSI flagged.
+        ks_threshold (float): smallest KS distance flagged.
+        num_bins (int, optional): PSI bins (default: ``DriftRule.num_bins``).
+        frames_per_sample (float, optional): predictions worth one independent value (default:
+            each reference's measured ``frames_per_sample``, else ``DriftRule``'s).
+        alpha (float, optional): false-alarm level of one evaluation, over both tests
+            (default: ``DriftRule.alpha``).
+        refresh_every (int): answers between two recomputations (default: 25).
+        probability_reference (dict, optional): the checkpoint's
+            ``reference["collision_probability"]`` (``None``: the probability is not tested).
+        mean_threshold (float, optional): smallest shift of the mean probability flagged
+            (default: ``MeanRule.threshold``).
     """
 
     def __init__(
@@ -43,42 +66,139 @@ class DriftMonitor:
         min_samples: int,
         psi_threshold: float,
         ks_threshold: float,
+        num_bins: int = DriftRule.num_bins,
+        frames_per_sample: float | None = None,
+        alpha: float = DriftRule.alpha,
         refresh_every: int = 25,
+        probability_reference: dict[str, Any] | None = None,
+        mean_threshold: float = MeanRule.threshold,
     ) -> None:
-        self.reference, self.metrics = reference, metrics
-        self.min_samples = min(min_samples, window)
-        self.psi_threshold, self.ks_threshold = psi_threshold, ks_threshold
-        self.values: deque[float] = deque(maxlen=window)
+        if reference is None:
+            probability_reference = None  # an old checkpoint: nothing is monitored
+        tests = 1 + (probability_reference is not None)
+        self.rule = DriftRule.for_reference(
+            reference or {},
+            frames_per_sample,
+            num_bins=num_bins,
+            alpha=alpha / tests,
+            psi_threshold=psi_threshold,
+            ks_threshold=ks_threshold,
+        )
+        self.metrics = metrics
+        self.window = (
+            None
+            if reference is None
+            else DriftWindow(reference, self.rule, window=window, min_samples=min_samples)
+        )
+        self.probability_window: MeanWindow | None = None
+        self.mean_rule: MeanRule | None = None
+        if probability_reference is not None:
+            fps = frames_per_sample
+            if fps is None:
+                fps = probability_reference.get("frames_per_sample", self.rule.frames_per_sample)
+            self.mean_rule = MeanRule(
+                frames_per_sample=max(float(fps), 1.0),
+                alpha=alpha / tests,
+                threshold=mean_threshold,
+            )
+            self.probability_window = MeanWindow(
+                probability_reference, self.mean_rule, window=window, min_samples=min_samples
+            )
+            metrics.drift.labels(statistic=PROBABILITY_STATISTIC).set(0.0)
         self.refresh_every, self._unrefreshed = max(1, refresh_every), 0
-        self.psi = self.ks = 0.0
-        self.detected = False
+        self.last: DriftTest | None = None
+        self.last_probability: MeanTest | None = None
         if reference is None:
             log.warning("checkpoint has no uncertainty reference; drift is not monitored")
 
-    def observe(self, uncertainty: float) -> None:
-        """Add one prediction's uncertainty (the gauges follow every ``refresh_every`` values)."""
-        self.values.append(float(uncertainty))
+    @classmethod
+    def from_settings(
+        cls,
+        reference: dict[str, Any] | None,
+        metrics: ServiceMetrics,
+        settings: Settings,
+        probability_reference: dict[str, Any] | None = None,
+    ) -> DriftMonitor:
+        """A monitor with the ``CURVE_DRIFT_*`` settings."""
+        return cls(
+            reference,
+            metrics,
+            window=settings.drift_window,
+            min_samples=settings.drift_min_samples,
+            psi_threshold=settings.drift_psi_threshold,
+            ks_threshold=settings.drift_ks_threshold,
+            num_bins=settings.drift_bins,
+            frames_per_sample=settings.drift_frames_per_sample,
+            alpha=settings.drift_alpha,
+            probability_reference=probability_reference,
+            mean_threshold=settings.drift_mean_threshold,
+        )
+
+    @classmethod
+    def from_checkpoint(
+        cls, reference: dict[str, Any] | None, metrics: ServiceMetrics, settings: Settings
+    ) -> DriftMonitor:
+        """:meth:`from_settings` on a checkpoint's whole ``reference`` block (its
+        ``uncertainty`` and ``collision_probability`` summaries)."""
+        block = reference or {}
+        return cls.from_settings(
+            block.get("uncertainty"), metrics, settings, block.get("collision_probability")
+        )
+
+    @property
+    def psi(self) -> float:
+        return 0.0 if self.last is None else self.last.psi
+
+    @property
+    def ks(self) -> float:
+        return 0.0 if self.last is None else self.last.ks
+
+    @property
+    def probability_shift(self) -> float:
+        return 0.0 if self.last_probability is None else self.last_probability.shift
+
+    @property
+    def detected(self) -> bool:
+        """Either test flags: the answers' distribution drifted."""
+        uncertainty = self.last is not None and self.last.detected
+        probability = self.last_probability is not None and self.last_probability.detected
+        return uncertainty or probability
+
+    def observe(self, uncertainty: float, probability: float | None = None) -> None:
+        """Add one prediction's uncertainty and collision probability (the gauges follow
+        every ``refresh_every`` answers)."""
+        if self.window is None:
+            return
+        self.window.append(uncertainty)
+        if self.probability_window is not None and probability is not None:
+            self.probability_window.append(probability)
         self._unrefreshed += 1
         if self._unrefreshed >= self.refresh_every:
             self.refresh()
 
     def refresh(self) -> None:
-        """Recompute PSI and KS over the window and set the gauges."""
+        """Recompute the statistics over the window, decide, and set the gauges."""
         self._unrefreshed = 0
-        if self.reference is None or len(self.values) < self.min_samples:
+        test = None if self.window is None else self.window.test()
+        if test is None:
             return
-        recent = np.fromiter(self.values, dtype=np.float64, count=len(self.values))
-        self.psi = psi(self.reference, recent)
-        self.ks = ks_distance(self.reference, recent)
-        detected = self.psi > self.psi_threshold or self.ks > self.ks_threshold
-        if detected != self.detected:
+        mean = None if self.probability_window is None else self.probability_window.test()
+        was = self.detected
+        self.last, self.last_probability = test, mean
+        if self.detected != was:
             log.warning(
-                "uncertainty drift %s (psi %.3f, ks %.3f)",
-                "detected" if detected else "cleared",
-                self.psi,
-                self.ks,
+                "output drift %s over %d predictions (uncertainty psi %.3f, limit %.3f; ks "
+                "%.3f, limit %.3f; probability mean shift %s)",
+                "detected" if self.detected else "cleared",
+                test.n,
+                test.psi,
+                test.psi_limit,
+                test.ks,
+                test.ks_limit,
+                "untested" if mean is None else f"{mean.shift:+.3f}, limit {mean.limit:.3f}",
             )
-        self.detected = detected
-        self.metrics.drift.labels(statistic="psi").set(self.psi)
-        self.metrics.drift.labels(statistic="ks").set(self.ks)
-        self.metrics.drift_detected.set(1.0 if detected else 0.0)
+        self.metrics.drift.labels(statistic="psi").set(test.psi)
+        self.metrics.drift.labels(statistic="ks").set(test.ks)
+        if mean is not None:
+            self.metrics.drift.labels(statistic=PROBABILITY_STATISTIC).set(mean.shift)
+        self.metrics.drift_detected.set(1.0 if self.detected else 0.0)

@@ -44,14 +44,7 @@ class Engine:
         self.limits = FrameLimits(
             settings.max_detections, settings.bbox_tolerance, self.config.anchors
         )
-        drift = DriftMonitor(
-            (self.runner.reference or {}).get("uncertainty"),
-            metrics,
-            window=settings.drift_window,
-            min_samples=settings.drift_min_samples,
-            psi_threshold=settings.drift_psi_threshold,
-            ks_threshold=settings.drift_ks_threshold,
-        )
+        drift = DriftMonitor.from_checkpoint(self.runner.reference, metrics, settings)
         self.monitor = PredictionMonitor(metrics, drift)
         worker_limits = WorkerLimits(
             **{name: getattr(settings, name) for name in WorkerLimits.__dataclass_fields__}

@@ -46,11 +46,15 @@ FRAME_OUT_OF_ORDER = ProblemKind("frame-out-of-order", "Frame out of order", 409
 PAYLOAD_TOO_LARGE = ProblemKind("payload-too-large", "Request body too large", 413)
 UNAUTHORIZED = ProblemKind("unauthorized", "Missing or invalid API key", 401)
 SESSION_BUSY = ProblemKind("session-busy", "Too many pending requests for this session", 429)
+TENANT_QUOTA = ProblemKind("tenant-quota", "Tenant session quota reached", 429)
 OVERLOADED = ProblemKind("overloaded", "Inference queue full", 503)
 SESSION_CAPACITY = ProblemKind("session-capacity", "Session capacity reached", 503)
 NOT_READY = ProblemKind("not-ready", "Service not ready", 503)
 NOT_LIVE = ProblemKind("not-live", "Service not live", 503)
 INFERENCE_TIMEOUT = ProblemKind("inference-timeout", "Inference took too long", 503)
+SHUTTING_DOWN = ProblemKind("shutting-down", "Server shutting down", 503)
+CONCURRENCY_LIMIT = ProblemKind("concurrency-limit", "Too many connections or requests", 503)
+HEADERS_TOO_LARGE = ProblemKind("headers-too-large", "Request headers too large", 431)
 INTERNAL = ProblemKind("internal-error", "Internal error", 500)
 HTTP_ERROR = ProblemKind("http-error", "HTTP error", 400)  # any other Starlette status
 
@@ -65,11 +69,15 @@ KINDS: tuple[ProblemKind, ...] = (
     PAYLOAD_TOO_LARGE,
     UNAUTHORIZED,
     SESSION_BUSY,
+    TENANT_QUOTA,
     OVERLOADED,
     SESSION_CAPACITY,
     NOT_READY,
     NOT_LIVE,
     INFERENCE_TIMEOUT,
+    SHUTTING_DOWN,
+    CONCURRENCY_LIMIT,
+    HEADERS_TOO_LARGE,
     INTERNAL,
 )
 _BY_STATUS = {404: NOT_FOUND, 405: METHOD_NOT_ALLOWED, 400: BAD_REQUEST, 413: PAYLOAD_TOO_LARGE}
@@ -135,6 +143,19 @@ class SessionBusy(RetryLater):
     reason = "session_busy"
 
 
+class TenantQuotaExceeded(RetryLater):
+    """A tenant already holds ``CURVE_TENANT_MAX_SESSIONS`` sessions and asks for another.
+
+    429, not 503: the limit is this client's own usage, not the server's state (RFC 6585 names
+    quotas as a use of 429); the server serves other tenants meanwhile, so a 503 would send a
+    load balancer or a client's failover after a fault that is not there. It clears when the
+    tenant deletes a session or one of its sessions expires (``CURVE_SESSION_TTL_S``).
+    """
+
+    kind = TENANT_QUOTA
+    reason = "tenant_quota"
+
+
 class Overloaded(RetryLater):
     kind = OVERLOADED
     reason = "queue_full"
@@ -148,6 +169,14 @@ class SessionCapacityExceeded(RetryLater):
 class InferenceTimeout(RetryLater):
     kind = INFERENCE_TIMEOUT
     reason = "timeout"
+
+
+class ShuttingDown(RetryLater):
+    """The process is draining (SIGTERM): a new session, or a request still unanswered at the
+    end of ``CURVE_SHUTDOWN_GRACE_S``; another instance (or this one, restarted) can take it."""
+
+    kind = SHUTTING_DOWN
+    reason = "shutting_down"
 
 
 def problem_response(

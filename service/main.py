@@ -12,12 +12,13 @@ from fastapi import Depends, FastAPI
 from fastapi.openapi.utils import get_openapi
 from fastapi.routing import APIRoute
 
-from service.auth import ApiKeyMiddleware, Tenants
+from service.auth import AccessPolicy, ApiKeyMiddleware
 from service.deps import api_key_schemes
+from service.drain import Drain
 from service.engine import Engine
 from service.errors import PROBLEM_MEDIA_TYPE, install_error_handlers
 from service.metrics import ServiceMetrics
-from service.middleware import BodyLimitMiddleware, MetricsMiddleware
+from service.middleware import BodyLimitMiddleware, DrainMiddleware, MetricsMiddleware
 from service.routers import API_ROUTERS, OPEN_ROUTERS
 from service.settings import Settings, get_settings
 from service.store import SessionStore, create_store
@@ -137,10 +138,14 @@ def create_app(
     app.openapi = _problem_only_openapi(app)  # type: ignore[method-assign]
     app.state.settings, app.state.metrics = settings, metrics
     app.state.engine = app.state.store = None
+    app.state.drain = drain = Drain()  # begun by the serve command on SIGTERM
     install_error_handlers(app)
     # Outermost first: metrics see every answer; the key is checked before the body is read.
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
-    app.add_middleware(ApiKeyMiddleware, tenants=Tenants.parse(settings.api_keys))
+    app.add_middleware(ApiKeyMiddleware, policy=AccessPolicy.from_settings(settings))
+    app.add_middleware(
+        DrainMiddleware, drain=drain, retry_after_s=settings.retry_after_s, metrics=metrics
+    )
     app.add_middleware(MetricsMiddleware, metrics=metrics)
     for router in API_ROUTERS:
         app.include_router(router, dependencies=[Depends(api_key_schemes)])

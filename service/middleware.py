@@ -1,20 +1,48 @@
-"""Pure ASGI middleware: request body limit (413) and HTTP latency metrics."""
+"""Pure ASGI middleware: the request body (413, UTF-8 only, client disconnects), the drain's
+cut-off on shutdown, and HTTP latency metrics."""
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import time
+from collections.abc import Callable
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service.errors import PAYLOAD_TOO_LARGE, problem_response
+from service.drain import Drain
+from service.errors import BAD_REQUEST, PAYLOAD_TOO_LARGE, ShuttingDown, problem_response
 from service.metrics import ServiceMetrics
 
 log = logging.getLogger(__name__)
 
 
+def _is_utf8(body: bytes) -> bool:
+    """RFC 8259 §8.1: JSON exchanged between systems is UTF-8. Python's ``json.loads`` would
+    also take UTF-16 and UTF-32 (it guesses the encoding of bytes), so the check is here.
+
+    Without a byte-order mark, UTF-16/32 JSON is ASCII bytes and NULs, valid UTF-8 byte-wise;
+    but a raw NUL is never valid JSON (inside a string it must be escaped), so it is refused.
+    """
+    if b"\x00" in body:
+        return False
+    if body.isascii():  # the usual body: no copy, no decode
+        return True
+    try:
+        body.decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    return True
+
+
 class BodyLimitMiddleware:
-    """Answer 413 to a body over ``max_bytes``, declared (Content-Length) or streamed."""
+    """Read the body up front, then run the app until it answers or the client goes away.
+
+    The body is refused with 413 over ``max_bytes`` (declared by Content-Length or streamed) and
+    with 400 ``bad-request`` when it is not UTF-8. While the app works, a disconnect from the
+    client cancels it: nobody would receive the answer, so its queued inference job is skipped
+    and its frame is not applied (the use case stores a frame only once its whole step is done).
+    """
 
     def __init__(self, app: ASGIApp, max_bytes: int) -> None:
         self.app, self.max_bytes = app, max_bytes
@@ -41,6 +69,10 @@ class BodyLimitMiddleware:
             chunks.append(chunk)
             more = message.get("more_body", False)
         body, replayed = b"".join(chunks), False
+        if not _is_utf8(body):
+            detail = "the body is not UTF-8 (JSON between systems is UTF-8 only, RFC 8259)"
+            await problem_response(BAD_REQUEST, detail, scope.get("path", ""))(scope, receive, send)
+            return
 
         async def replay() -> Message:
             nonlocal replayed
@@ -49,7 +81,39 @@ class BodyLimitMiddleware:
                 return {"type": "http.request", "body": body, "more_body": False}
             return await receive()
 
-        await self.app(scope, replay, send)
+        await self._run_until_disconnect(scope, replay, receive, send)
+
+    async def _run_until_disconnect(
+        self, scope: Scope, replay: Receive, receive: Receive, send: Send
+    ) -> None:
+        """Run the app; the client's disconnect before the answer starts cuts it off at once.
+
+        With the body read, the server's next message can only be ``http.disconnect`` (uvicorn
+        also sends it once the response is complete, hence ``responding``). The cut-off is an
+        ``asyncio.timeout`` moved to now: the app's task is cancelled at its current await
+        (the session lock, the inference queue) and nothing else's cancellation is mistaken
+        for it.
+        """
+        responding = False
+
+        async def send_wrapper(message: Message) -> None:
+            nonlocal responding
+            responding = True
+            await send(message)
+
+        try:
+            async with asyncio.timeout(None) as cutoff:
+                watcher = asyncio.create_task(
+                    _cut_off_on_disconnect(receive, cutoff, lambda: responding)
+                )
+                try:
+                    await self.app(scope, replay, send_wrapper)
+                finally:
+                    watcher.cancel()
+        except TimeoutError:
+            if not cutoff.expired():
+                raise
+            log.debug("client went away before its answer: %s cancelled", scope.get("path"))
 
     async def _reject(self, scope: Scope, receive: Receive, send: Send) -> None:
         response = problem_response(
@@ -57,6 +121,66 @@ class BodyLimitMiddleware:
             f"the request body exceeds {self.max_bytes} bytes (CURVE_MAX_BODY_BYTES)",
             scope.get("path", ""),
             headers={"Connection": "close"},
+        )
+        await response(scope, receive, send)
+
+
+async def _cut_off_on_disconnect(
+    receive: Receive, cutoff: asyncio.Timeout, responding: Callable[[], bool]
+) -> None:
+    message = await receive()
+    if message["type"] == "http.disconnect" and not responding():
+        cutoff.reschedule(asyncio.get_running_loop().time())
+
+
+class DrainMiddleware:
+    """Answer 503 ``shutting-down`` to a request still unanswered at the drain's deadline.
+
+    Each request runs under a cut-off (an ``asyncio.timeout``) that :class:`Drain` moves to its
+    deadline when the shutdown begins; an answer that has started is never cut off. Without
+    it, uvicorn cancels what is left when its graceful-shutdown timeout ends and the client
+    gets a text/plain 500.
+    """
+
+    def __init__(
+        self, app: ASGIApp, drain: Drain, retry_after_s: int, metrics: ServiceMetrics
+    ) -> None:
+        self.app, self.drain, self.retry_after_s, self.metrics = app, drain, retry_after_s, metrics
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        drain, started = self.drain, False
+        try:
+            async with asyncio.timeout_at(drain.deadline) as cutoff:
+
+                async def send_wrapper(message: Message) -> None:
+                    nonlocal started
+                    if message["type"] == "http.response.start":
+                        started = True
+                        drain.release(cutoff)
+                    await send(message)
+
+                drain.track(cutoff)
+                try:
+                    await self.app(scope, receive, send_wrapper)
+                finally:
+                    drain.release(cutoff)
+        except TimeoutError:
+            if not cutoff.expired():
+                raise
+            if not started:  # else the answer was cut while being written: nothing to add
+                await self._cut_off(scope, receive, send)
+
+    async def _cut_off(self, scope: Scope, receive: Receive, send: Send) -> None:
+        self.metrics.rejected.labels(reason=ShuttingDown.reason).inc()
+        response = problem_response(
+            ShuttingDown.kind,
+            "the server is shutting down and did not answer within CURVE_SHUTDOWN_GRACE_S; "
+            "retry (another instance, or this one restarted, takes it)",
+            scope.get("path", ""),
+            headers={"Retry-After": str(self.retry_after_s), "Connection": "close"},
         )
         await response(scope, receive, send)
 

@@ -10,8 +10,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from curve_core.features import Frame
+from service.drain import Drain
 from service.engine import Engine
-from service.errors import FrameOutOfOrder, InferenceTimeout, InvalidInput
+from service.errors import FrameOutOfOrder, InferenceTimeout, InvalidInput, ShuttingDown
 from service.inference.inputs import PreparedFrame
 from service.inference.runner import JobResult
 from service.records import GraphFrame
@@ -59,22 +60,35 @@ async def _deadline(deadline: float | None, retry_after_s: int) -> AsyncIterator
         ) from None
 
 
+def _admit_during_drain(drain: Drain | None, retry_after_s: int) -> None:
+    """A draining process starts no session: it would be lost with the process."""
+    if drain is not None and drain.draining:
+        raise ShuttingDown(
+            "the server is shutting down and starts no new session; retry (another instance, "
+            "or this one restarted, takes it)",
+            retry_after_s=retry_after_s,
+        )
+
+
 async def post_frame(
     store: SessionStore,
     engine: Engine,
     session_id: str,
     frame: Frame,
     deadline: float | None = None,
+    drain: Drain | None = None,
 ) -> WindowPrediction:
     """Add one frame to a session (creating it) and predict over its window.
 
     Only the new frame is encoded; the frames before it contribute their cached embeddings.
     Nothing is written unless the whole step succeeds by ``deadline`` (event-loop time): the
-    store's ``put`` is the step's last, and a store's ``put`` is atomic.
+    store's ``put`` is the step's last, and a store's ``put`` is atomic. The same holds when
+    the step is cancelled (its client went away, or the drain's grace ended).
 
     Raises:
         InvalidInput: the frame breaks a limit (before the session is touched).
         FrameOutOfOrder: ``frame_index`` is not above the session's last one.
+        ShuttingDown: a new session while ``drain`` is draining (existing ones are served).
         SessionBusy, SessionCapacityExceeded, Overloaded, InferenceTimeout: retry later.
     """
     prepared = engine.prepare(frame)
@@ -88,6 +102,7 @@ async def post_frame(
             )
         reserved = state is None
         if reserved:
+            _admit_during_drain(drain, engine.retry_after_s)
             await store.reserve(session_id)
             state = SessionState.new(session_id, store.now())
         try:

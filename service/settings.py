@@ -6,11 +6,11 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Annotated, Any
 
-from pydantic import Field, field_validator
+from pydantic import Field, ValidationInfo, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 # The shipped checkpoint, next to the package (the repository's weights/ folder).
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "weights" / "curve-v1"
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "weights" / "curve-v2"
 
 
 class Settings(BaseSettings):
@@ -66,6 +66,31 @@ class Settings(BaseSettings):
         8, ge=1, description="requests that may wait for one session; beyond: 429"
     )
 
+    # --- tenants (service/auth.py) -----------------------------------------------------------
+    api_key_file: Path | None = Field(
+        None,
+        description="file of API keys, one a line (`name=key` or a bare key; blank lines and "
+        "lines starting with `#` ignored), merged with `CURVE_API_KEYS`; a duplicate key or "
+        "name, an unreadable file or one without keys stops start-up",
+    )
+    tenant_max_sessions: int = Field(
+        0,
+        ge=0,
+        description="sessions one tenant may hold (stored or being created); a new one beyond "
+        "gets 429 `tenant-quota` and never evicts another tenant's session; 0: no limit but "
+        "`CURVE_MAX_SESSIONS`",
+    )
+    protect_docs: bool = Field(
+        True,
+        description="with keys set, `/docs`, `/redoc` and `/openapi.json` need a key too (the "
+        "contract is also `openapi.yaml`; false opens them to a browser)",
+    )
+    protect_metrics: bool = Field(
+        False,
+        description="with keys set, `/metrics` needs a key too (off: Prometheus scrapes from "
+        "inside; it holds aggregate counts, no session data)",
+    )
+
     # --- input limits ------------------------------------------------------------------------
     max_detections: int = Field(128, ge=0, description="detections per frame (anchors not counted)")
     max_body_bytes: int = Field(1_048_576, ge=1024, description="request body limit (413)")
@@ -104,16 +129,94 @@ class Settings(BaseSettings):
         500, ge=10, description="recent uncertainties compared with the checkpoint's reference"
     )
     drift_min_samples: int = Field(
-        100, ge=1, description="predictions needed before drift is evaluated"
+        200,
+        ge=1,
+        description="predictions needed before drift is evaluated (200: 20 sessions of 10 frames, "
+        "2 effective values per PSI bin)",
     )
     drift_psi_threshold: float = Field(
         0.25,
         gt=0,
-        description="`curve_uncertainty_drift_detected` is 1 above this PSI (0.25: a large shift)",
+        description="`curve_uncertainty_drift_detected` is 1 above this PSI (0.25: a large shift) "
+        "and above its critical value for the window's effective size",
     )
     drift_ks_threshold: float = Field(
-        0.2, gt=0, description="... or above this Kolmogorov-Smirnov distance"
+        0.2,
+        gt=0,
+        description="... or above this Kolmogorov-Smirnov distance (and its critical value)",
     )
+    drift_bins: int = Field(
+        10, ge=2, description="equal-frequency bins of the reference over which PSI is taken"
+    )
+    drift_frames_per_sample: float | None = Field(
+        None,
+        ge=1,
+        description="consecutive predictions of a session worth one independent value (a "
+        "window of n is worth n / this); unset: the reference's measured `frames_per_sample` "
+        "(about T for sessions of T frames), else 10",
+    )
+    drift_alpha: float = Field(
+        1e-3,
+        gt=0,
+        lt=1,
+        description="false-alarm level of one drift evaluation, split (Bonferroni) between the "
+        "uncertainty's PSI/KS test and the collision probability's mean test (half each)",
+    )
+    drift_mean_threshold: float = Field(
+        0.05,
+        gt=0,
+        lt=1,
+        description="`curve_uncertainty_drift_detected` is also 1 when the recent mean collision "
+        "probability moved by more than this from the reference's (and its critical value); "
+        'gauge `curve_uncertainty_drift{statistic="probability_mean_shift"}`',
+    )
+
+    # --- connections and shutdown (service/server.py) ----------------------------------------
+    keep_alive_s: int = Field(
+        5, ge=1, description="an idle keep-alive connection is closed after this many seconds"
+    )
+    read_timeout_s: float = Field(
+        10.0,
+        gt=0,
+        description="a request's headers and body must arrive within this many seconds of its "
+        "first byte (of the connection's opening, for its first request); else the connection "
+        "is closed (slow or half-open clients)",
+    )
+    max_header_bytes: int = Field(
+        16_384,
+        ge=1024,
+        description="request line and headers, bytes; beyond: 431 `headers-too-large`",
+    )
+    limit_concurrency: int = Field(
+        1024,
+        ge=0,
+        description="open connections, or requests in flight, beyond which a request gets 503 "
+        "`concurrency-limit` before its body is read (`/health/live` excepted); it bounds the "
+        "bodies held in memory to this many times `CURVE_MAX_BODY_BYTES`; 0: no limit",
+    )
+    shutdown_grace_s: float = Field(
+        30.0,
+        gt=0,
+        description="on SIGTERM, readiness answers 503 and new sessions get 503 `shutting-down` "
+        "at once; requests in flight have this long from the signal to be answered, and one "
+        "still unanswered then gets 503 `shutting-down` (the orchestrator's kill deadline, "
+        "e.g. `terminationGracePeriodSeconds`, must be longer)",
+    )
+    shutdown_lame_duck_s: int = Field(
+        1,
+        ge=0,
+        description="seconds after SIGTERM the server still accepts connections (each closed "
+        "after its next answer), so requests already on their way and load balancers' probes "
+        "get an answer rather than a refused connection; part of the grace, so shorter",
+    )
+
+    @field_validator("shutdown_lame_duck_s")
+    @classmethod
+    def _lame_duck_within_grace(cls, value: int, info: ValidationInfo) -> int:
+        grace = info.data.get("shutdown_grace_s")
+        if grace is not None and value >= grace:
+            raise ValueError("CURVE_SHUTDOWN_LAME_DUCK_S must be shorter than the grace")
+        return value
 
     log_level: str = Field("info", description="uvicorn and service log level")
     access_log: bool = Field(

@@ -14,7 +14,8 @@ from curve_core.cli import build_parser, discover
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMANDS = {
-    "serve", "train", "evaluate", "report", "diagnose", "plot", "replay", "loadtest", "sim", "bench", "openapi"
+    "serve", "train", "evaluate", "report", "diagnose", "plot", "replay", "loadtest", "sim",
+    "bench", "openapi", "reference",
 }  # fmt: skip
 
 

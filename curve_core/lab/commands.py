@@ -46,6 +46,7 @@ BENCHES = {
     "model-latency": "curve_core.lab.bench.model_latency",
     "generator-speed": "curve_core.lab.bench.generator_speed",
     "training-probe": "curve_core.lab.bench.training_probe",
+    "readout-probe": "curve_core.lab.bench.readout_probe",
 }
 
 

@@ -11,10 +11,11 @@ import numpy as np
 import torch
 
 from curve_core.batching import sequences_to_tensors
-from curve_core.drift import summarise
 from curve_core.features import frame_features
 from curve_core.lab.dataset import SequenceTensors
+from curve_core.lab.experiments import ProtocolSizes, window_split_counts
 from curve_core.lab.metrics import risk_metrics
+from curve_core.lab.reference import validation_reference
 from curve_core.lab.sim import generate_sequences, get_preset
 from curve_core.lab.train import TrainConfig, fit, predict
 from curve_core.model.curve import CurveModel
@@ -33,7 +34,6 @@ GRAPH_MODULES = (
     "convs",
     "pool",
 )
-UNCERTAIN_QUANTILE = 0.9  # the `uncertain` flag: above the 90th percentile of validation
 
 
 def noise_robustness(
@@ -148,16 +148,12 @@ def ci_check(model: CurveModel) -> dict:
     }
 
 
-def reference_distribution(
-    model: CurveModel, val: SequenceTensors, split: str
-) -> dict[str, object]:
-    """What the service's drift metrics and `uncertain` flag compare against (validation split)."""
-    out = predict(model, val)
-    return {
-        "n": len(out.uncertainty),
-        "split": split,
-        "uncertainty": summarise(out.uncertainty),
-        "collision_probability": summarise(out.probability),
-        "uncertainty_threshold": float(np.quantile(out.uncertainty, UNCERTAIN_QUANTILE)),
-        "uncertainty_threshold_quantile": UNCERTAIN_QUANTILE,
-    }
+def reference_distribution(model: CurveModel, sizes: ProtocolSizes) -> dict[str, object]:
+    """What the service's drift metrics and `uncertain` flag compare against.
+
+    The validation episodes replayed frame by frame as sessions of ``T`` frames, each answered
+    as the service answers it (windows of 1..T frames, :mod:`curve_core.lab.reference`); as many
+    sessions as the validation split has windows (``n_val * windows_per_episode``).
+    """
+    episodes = window_split_counts(sizes)[1] * sizes.windows_per_episode
+    return validation_reference(model, data_seed=sizes.data_seed, episodes=max(episodes, 1))

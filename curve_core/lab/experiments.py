@@ -36,6 +36,8 @@ VARIANTS: dict[str, dict[str, object]] = {
     "rs2g_0.6": {"graph_builder": "rs2g", "rs2g_threshold": 0.6},
     "no_intervention": {"use_intervention": False},
     "no_uncertainty": {"use_uncertainty": False},
+    # A study variant (docs/model.md): pruned-away nodes leave the readout too.
+    "curve_senders": {"readout": "senders"},
 }
 BASELINES = ("dense_gcn", "rule_based", "rs2g_0.25", "rs2g_0.6")
 ABLATIONS = ("no_intervention", "no_uncertainty")

@@ -146,7 +146,7 @@ def train_shipped(job: TrainJob) -> dict[str, Any]:
             total_wall_seconds=round(seconds, 1),
         ),
         "metrics": run_metrics(run),
-        "reference": reference_distribution(run.model, bench.val, f"{job.protocol} validation"),
+        "reference": reference_distribution(run.model, job.sizes),
         "ci_check": ci_check(run.model),
         # Issue 12's training-health figures: is the graph path learning, and on what graph.
         "health": run_health(run, bench),

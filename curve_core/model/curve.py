@@ -272,7 +272,7 @@ class CurveModel(nn.Module):
             h = torch.relu(conv(h, incoming))  # (F, N, H)
             if self.training:
                 h = self.dropout(h)
-        embedding, pooled = self.pool(h, incoming, node_mask)  # (F, H), (F, N)
+        embedding, pooled = self.pool(h, incoming, self._readout_mask(graph.weight, node_mask))
         encoding = FrameEncoding(
             embedding=embedding,
             relations=graph.relations,
@@ -288,6 +288,15 @@ class CurveModel(nn.Module):
                 node_mu, node_logvar, node_mask, graph.rel_mu, graph.rel_logvar, pairs, graph.score
             )
         return encoding, posteriors
+
+    def _readout_mask(self, weight: Tensor, node_mask: Tensor) -> Tensor:
+        """The nodes SAGPool may keep ``(F, N)``: all real nodes, or (``readout="senders"``)
+        those that send >= 1 kept edge (``weight (F, N, N, R)``, source first); a frame with
+        no sender keeps all its nodes."""
+        if self.config.readout == "all":
+            return node_mask
+        senders = node_mask & (weight.abs().sum(dim=(2, 3)) > 0)  # (F, N)
+        return torch.where(senders.any(dim=-1, keepdim=True), senders, node_mask)
 
     def _build_graph(
         self,

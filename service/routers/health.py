@@ -1,4 +1,4 @@
-"""Liveness (the process answers) and readiness (model loaded, store reachable)."""
+"""Liveness (the process answers) and readiness (model loaded, store reachable, not draining)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,18 @@ log = logging.getLogger(__name__)
 
 
 async def readiness_checks(request: Request) -> dict[str, bool]:
-    """``{"model": loaded and running, "store": reachable}`` (shared with ``/v2/health/ready``)."""
+    """``{"model": loaded and running, "store": reachable}`` (shared with ``/v2/health/ready``).
+
+    Raises:
+        NotReady: the process is draining (SIGTERM): whatever the checks say, a load balancer
+            must stop sending it work, at once.
+    """
+    drain = getattr(request.app.state, "drain", None)
+    if drain is not None and drain.draining:
+        raise NotReady(
+            "shutting down (SIGTERM): finishing the requests in flight",
+            extensions={"draining": True},
+        )
     engine = getattr(request.app.state, "engine", None)
     store = getattr(request.app.state, "store", None)
     checks = {"model": engine is not None and engine.running, "store": False}

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Depends
 
 from service import sessions as usecases
-from service.deps import DeadlineDep, EngineDep
+from service.deps import DeadlineDep, EngineDep, cap_window_detections
 from service.graphs import frame_graph, graph_stats, window_info
 from service.routers.responses import AUTH, BODY, problems
 from service.schemas.common import ModelRef
@@ -19,6 +19,7 @@ router = APIRouter(prefix="/v1", tags=["predict"])
     response_model=PredictResponse,
     summary="Predict over a window of frames without a session",
     responses=problems(*AUTH, *BODY, 503),
+    dependencies=[Depends(cap_window_detections)],
 )
 async def predict(
     request: PredictRequest, engine: EngineDep, deadline: DeadlineDep

@@ -8,15 +8,16 @@ from service.errors import PROBLEM_MEDIA_TYPE
 from service.schemas.problem import Problem
 
 _DESCRIPTIONS = {
-    400: "Malformed request: the body is not JSON",
-    401: "No API key, or an unknown one (CURVE_API_KEYS is set)",
+    400: "Malformed request: the body is not JSON, or not UTF-8 (UTF-16 and UTF-32 are refused)",
+    401: "No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)",
     404: "Unknown session (or, under /v2, unknown model or version)",
     409: "frame_index not after the session's last frame",
     413: "Body larger than CURVE_MAX_BODY_BYTES",
     422: "Invalid input: unknown category, non-finite number, bad box, too many detections, "
     "bad session id",
-    429: "Too many requests pending for this session (Retry-After)",
-    503: "Overloaded, session capacity reached, or not ready (Retry-After)",
+    429: "Too many requests pending for this session; or, for a new session, the tenant "
+    "already holds CURVE_TENANT_MAX_SESSIONS sessions (Retry-After)",
+    503: "Overloaded, session capacity reached, not ready, or shutting down (Retry-After)",
 }
 _RETRY_AFTER = {"Retry-After": {"description": "seconds to wait", "schema": {"type": "integer"}}}
 

@@ -4,10 +4,17 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Query, Response, status
+from fastapi import APIRouter, Depends, Query, Response, status
 
 from service import sessions as usecases
-from service.deps import DeadlineDep, EngineDep, SessionId, StoreDep
+from service.deps import (
+    DeadlineDep,
+    DrainDep,
+    EngineDep,
+    SessionId,
+    StoreDep,
+    cap_frame_detections,
+)
 from service.errors import SessionNotFound
 from service.graphs import frame_graph, graph_stats, window_info
 from service.routers.responses import AUTH, BODY, problems
@@ -30,6 +37,7 @@ async def _existing(store: StoreDep, session_id: str) -> SessionState:
     response_model=FrameResponse,
     summary="Post one frame; get the window's prediction",
     responses=problems(*AUTH, *BODY, 409, 429, 503),
+    dependencies=[Depends(cap_frame_detections)],
 )
 async def post_frame(
     session_id: SessionId,
@@ -37,10 +45,16 @@ async def post_frame(
     engine: EngineDep,
     store: StoreDep,
     deadline: DeadlineDep,
+    drain: DrainDep,
     include_graph: Annotated[bool, Query(description="false omits the graph")] = True,
 ) -> FrameResponse:
-    """The first frame creates the session; later ones need a higher ``frame_index``."""
-    prediction = await usecases.post_frame(store, engine, session_id, frame.to_core(), deadline)
+    """The first frame creates the session; later ones need a higher ``frame_index``.
+
+    While the server drains (SIGTERM), existing sessions are served and a new one is 503.
+    """
+    prediction = await usecases.post_frame(
+        store, engine, session_id, frame.to_core(), deadline, drain
+    )
     return FrameResponse(
         session_id=session_id,
         frame_index=prediction.last.frame_index,

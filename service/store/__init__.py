@@ -27,6 +27,7 @@ def create_store(
         min_idle_s=settings.session_min_idle_s,
         max_pending=settings.session_max_pending,
         max_bytes=settings.max_session_bytes or None,
+        max_sessions_per_tenant=settings.tenant_max_sessions or None,
         retry_after_s=settings.retry_after_s,
         on_evict=on_evict,
         clock=clock,

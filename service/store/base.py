@@ -78,6 +78,15 @@ class SessionState:
 
 EvictionHook = Callable[[str], None]  # called with the reason: "ttl" or "capacity"
 
+# A store key is ``<tenant>/<session_id>`` (:class:`TenantStore`); ``/`` is in neither alphabet.
+TENANT_SEPARATOR = "/"
+
+
+def tenant_of(key: str) -> str | None:
+    """The tenant a store key belongs to (``None``: a key no tenant view made)."""
+    tenant, sep, _ = key.partition(TENANT_SEPARATOR)
+    return tenant if sep else None
+
 
 class SessionStore(abc.ABC):
     """Where sessions live between requests. Every method is async (a network store's are).
@@ -92,6 +101,11 @@ class SessionStore(abc.ABC):
           ``capacity``) or raising :class:`service.errors.SessionCapacityExceeded`; it changes
           nothing when the session exists. A session idle for less than ``min_idle_s``, or
           whose lock is held, is never evicted, and the TTL spares a locked session.
+        - A store with a per-tenant quota counts a tenant's stored and reserved sessions
+          (:func:`tenant_of` their keys); :meth:`reserve` raises
+          :class:`service.errors.TenantQuotaExceeded` for a tenant at its quota before it
+          evicts anything, so a tenant at quota never pushes out another tenant's session.
+          The check and the admission are one atomic step.
         - :meth:`put` stores a state whole (a session is never half-written).
     """
 
@@ -146,7 +160,7 @@ class TenantStore(SessionStore):
         self.store, self.tenant = store, tenant
 
     def _key(self, session_id: str) -> str:
-        return f"{self.tenant}/{session_id}"
+        return f"{self.tenant}{TENANT_SEPARATOR}{session_id}"
 
     def lock(self, session_id: str) -> AbstractAsyncContextManager[None]:
         return self.store.lock(self._key(session_id))

@@ -5,13 +5,13 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from collections import OrderedDict
+from collections import Counter, OrderedDict
 from collections.abc import AsyncIterator, Callable
 from contextlib import AbstractAsyncContextManager, asynccontextmanager
 from dataclasses import dataclass, field
 
-from service.errors import SessionBusy, SessionCapacityExceeded
-from service.store.base import EvictionHook, SessionState, SessionStore
+from service.errors import SessionBusy, SessionCapacityExceeded, TenantQuotaExceeded
+from service.store.base import EvictionHook, SessionState, SessionStore, tenant_of
 
 log = logging.getLogger(__name__)
 
@@ -34,6 +34,9 @@ class MemoryStore(SessionStore):
         max_pending (int): requests that may wait for one session's lock.
         max_bytes (int, optional): budget for the sessions' records (``SessionState.nbytes``);
             over it, least recently used idle sessions are evicted (reason ``capacity``).
+        max_sessions_per_tenant (int, optional): sessions (stored or reserved) one tenant's
+            keys (``<tenant>/<id>``) may hold; a new one beyond is refused with
+            :class:`~service.errors.TenantQuotaExceeded`, before any eviction (default: none).
         retry_after_s (int): ``Retry-After`` of the 429/503 refusals.
         on_evict (Callable[[str], None], optional): called with the reason of each eviction.
         clock (Callable[[], float], optional): monotonic seconds (default: ``time.monotonic``).
@@ -47,15 +50,18 @@ class MemoryStore(SessionStore):
         min_idle_s: float = 0.0,
         max_pending: int = 8,
         max_bytes: int | None = None,
+        max_sessions_per_tenant: int | None = None,
         retry_after_s: int = 1,
         on_evict: EvictionHook | None = None,
         clock: Callable[[], float] | None = None,
     ) -> None:
         if ttl_s <= 0 or max_sessions < 1 or max_pending < 1:
             raise ValueError("ttl_s must be > 0, max_sessions and max_pending >= 1")
+        if max_sessions_per_tenant is not None and max_sessions_per_tenant < 1:
+            raise ValueError("max_sessions_per_tenant must be >= 1 (None: no quota)")
         self.ttl_s, self.max_sessions, self.min_idle_s = ttl_s, max_sessions, min_idle_s
         self.max_pending, self.retry_after_s = max_pending, retry_after_s
-        self.max_bytes = max_bytes
+        self.max_bytes, self.max_sessions_per_tenant = max_bytes, max_sessions_per_tenant
         self.nbytes = 0  # sum of the stored states' ``nbytes``
         self._on_evict = on_evict or (lambda reason: None)
         self._clock = clock or time.monotonic
@@ -64,6 +70,8 @@ class MemoryStore(SessionStore):
         # Admitted new sessions whose first frame is still being computed: they hold a slot,
         # so concurrent new sessions cannot all pass admission and then push live ones out.
         self._reserved: set[str] = set()
+        # Sessions stored or reserved, by tenant (the two sets never share a key).
+        self._per_tenant: Counter[str] = Counter()
 
     def now(self) -> float:
         return self._clock()
@@ -103,8 +111,21 @@ class MemoryStore(SessionStore):
     def _expired(self, state: SessionState, now: float) -> bool:
         return now - state.updated_at > self.ttl_s
 
+    def _count(self, key: str, delta: int) -> None:
+        """Track a key entering (+1) or leaving (-1) the sessions stored or reserved."""
+        tenant = tenant_of(key)
+        if tenant is not None:
+            self._per_tenant[tenant] += delta
+            if self._per_tenant[tenant] <= 0:
+                del self._per_tenant[tenant]
+
+    def tenant_count(self, tenant: str) -> int:
+        """Sessions ``tenant`` holds, stored or reserved (what its quota counts)."""
+        return self._per_tenant[tenant]
+
     def _evict(self, session_id: str, reason: str) -> None:
         self.nbytes -= self._sessions.pop(session_id).nbytes
+        self._count(session_id, -1)
         log.info("evicted session %r (%s)", session_id, reason)
         self._on_evict(reason)
 
@@ -131,8 +152,11 @@ class MemoryStore(SessionStore):
         return self.nbytes >= self.max_bytes if adding else self.nbytes > self.max_bytes
 
     async def put(self, state: SessionState) -> None:
-        self._reserved.discard(state.session_id)
         previous = self._sessions.get(state.session_id)
+        if state.session_id in self._reserved:
+            self._reserved.discard(state.session_id)  # the reserved slot becomes the session
+        elif previous is None:
+            self._count(state.session_id, +1)
         self.nbytes += state.nbytes - (previous.nbytes if previous is not None else 0)
         self._sessions[state.session_id] = state
         self._sessions.move_to_end(state.session_id)
@@ -149,20 +173,43 @@ class MemoryStore(SessionStore):
             self._evict(victim, "capacity")
 
     async def release(self, session_id: str) -> None:
-        self._reserved.discard(session_id)
+        if session_id in self._reserved:
+            self._reserved.discard(session_id)
+            self._count(session_id, -1)
 
     async def delete(self, session_id: str) -> bool:
         state = self._sessions.pop(session_id, None)
         if state is not None:
             self.nbytes -= state.nbytes
+            self._count(session_id, -1)
         return state is not None
+
+    def _admit(self, session_id: str) -> None:
+        if session_id not in self._reserved:
+            self._reserved.add(session_id)
+            self._count(session_id, +1)
+
+    def _check_quota(self, session_id: str) -> None:
+        """Refuse a new session of a tenant at its quota (before anything is evicted)."""
+        tenant, quota = tenant_of(session_id), self.max_sessions_per_tenant
+        if quota is None or tenant is None or session_id in self._reserved:
+            return
+        if self._per_tenant[tenant] >= quota:
+            raise TenantQuotaExceeded(
+                f"this tenant already holds its {quota} sessions (CURVE_TENANT_MAX_SESSIONS); "
+                "delete one or let one expire, then retry",
+                retry_after_s=self.retry_after_s,
+            )
 
     async def reserve(self, session_id: str) -> None:
         if session_id in self._sessions:
             return
         await self.sweep()
+        # From here to the admission nothing awaits: no other request can pass the quota or
+        # the capacity check in between, so concurrent new sessions cannot overshoot either.
+        self._check_quota(session_id)
         if not self._over_budget(adding=True):
-            self._reserved.add(session_id)
+            self._admit(session_id)
             return
         now = self.now()
         for candidate, state in self._sessions.items():  # least recently posted first
@@ -170,7 +217,7 @@ class MemoryStore(SessionStore):
                 break  # every later session is even more recent
             if not self._locked(candidate):
                 self._evict(candidate, "capacity")
-                self._reserved.add(session_id)
+                self._admit(session_id)
                 return
         raise SessionCapacityExceeded(
             f"all {self.max_sessions} sessions are active; retry later or delete a session",

@@ -56,7 +56,8 @@ def test_every_named_metric_is_exposed(client: TestClient) -> None:
 
 
 def drift_after(make_client, windows: list) -> tuple[float, float, float]:
-    client = make_client(drift_window=200, drift_min_samples=100)
+    # Each /v1/predict window is independent of the others: one prediction, one sample.
+    client = make_client(drift_window=200, drift_min_samples=100, drift_frames_per_sample=1)
     for window in windows:
         body = {"frames": [frame_json(f) for f in window]}
         assert client.post("/v1/predict", json=body).status_code == 200

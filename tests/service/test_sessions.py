@@ -183,8 +183,8 @@ def test_the_shipped_checkpoint_is_the_default_and_serves() -> None:
     from service.main import create_app
     from service.settings import DEFAULT_CHECKPOINT, Settings
 
-    if not DEFAULT_CHECKPOINT.with_suffix(".json").is_file():
-        pytest.skip("weights/curve-v1 is not in this checkout")
+    assert DEFAULT_CHECKPOINT.with_suffix(".json").is_file(), "the shipped checkpoint is missing"
+    assert DEFAULT_CHECKPOINT.name == "curve-v2"
     settings = Settings()
     assert settings.checkpoint == DEFAULT_CHECKPOINT
     with TestClient(create_app(settings)) as client:

@@ -8,6 +8,7 @@ import torch
 from curve_core.config import LEGACY_V1, CurveConfig
 from curve_core.model.curve import CurveModel
 from curve_core.model.outputs import Edge
+from tests.factories import tiny_config
 
 VARIANTS = [
     {},
@@ -284,3 +285,18 @@ def test_default_config_is_the_papers() -> None:
         0.5,
         10,
     )
+
+
+def test_a_node_pruning_cut_off_leaves_the_readout_under_readout_senders() -> None:
+    torch.manual_seed(3)
+    model = CurveModel(tiny_config(readout="senders")).eval()
+    x, node_mask = random_frames(6, 9), torch.ones(6, 9, dtype=torch.bool)
+    enc = model.encode_frames(x, node_mask)
+    sends = enc.weight.abs().sum(dim=(2, 3)) > 0  # (F, N): sources of >= 1 kept edge
+    silent = node_mask & ~sends
+    assert silent.any(), "per-target Top-K should leave some node without out-edges"
+    assert not (enc.pooled & silent).any()
+    assert enc.pooled.any(dim=-1).all()
+    everyone = CurveModel(tiny_config(readout="all")).eval()
+    everyone.load_state_dict(model.state_dict())
+    assert (everyone.encode_frames(x, node_mask).pooled & silent).any()
