@@ -23,7 +23,7 @@ services:
         -r requirements/serve.lock && pip install --quiet --no-deps -e . && exec curve serve
     environment:
       CURVE_HOST: 0.0.0.0  # inside the container; the port mapping below stays on loopback
-      CURVE_CHECKPOINT: /app/weights/curve-v1
+      CURVE_CHECKPOINT: /app/weights/curve-v2
       # CURVE_API_KEYS: "change-me"  # comma-separated; unset = no authentication
     ports:
       - "127.0.0.1:8000:8000"
@@ -38,3 +38,6 @@ services:
       start_period: 120s
       retries: 3
     restart: unless-stopped
+    # Docker kills the container 10 s after SIGTERM by default; the service drains for
+    # CURVE_SHUTDOWN_GRACE_S (30 s), so give it that plus a margin.
+    stop_grace_period: 35s

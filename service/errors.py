@@ -54,6 +54,7 @@ NOT_LIVE = ProblemKind("not-live", "Service not live", 503)
 INFERENCE_TIMEOUT = ProblemKind("inference-timeout", "Inference took too long", 503)
 SHUTTING_DOWN = ProblemKind("shutting-down", "Server shutting down", 503)
 CONCURRENCY_LIMIT = ProblemKind("concurrency-limit", "Too many connections or requests", 503)
+STORE_UNAVAILABLE = ProblemKind("store-unavailable", "Session store unavailable", 503)
 HEADERS_TOO_LARGE = ProblemKind("headers-too-large", "Request headers too large", 431)
 INTERNAL = ProblemKind("internal-error", "Internal error", 500)
 HTTP_ERROR = ProblemKind("http-error", "HTTP error", 400)  # any other Starlette status
@@ -77,6 +78,7 @@ KINDS: tuple[ProblemKind, ...] = (
     INFERENCE_TIMEOUT,
     SHUTTING_DOWN,
     CONCURRENCY_LIMIT,
+    STORE_UNAVAILABLE,
     HEADERS_TOO_LARGE,
     INTERNAL,
 )
@@ -169,6 +171,14 @@ class SessionCapacityExceeded(RetryLater):
 class InferenceTimeout(RetryLater):
     kind = INFERENCE_TIMEOUT
     reason = "timeout"
+
+
+class StoreUnavailable(RetryLater):
+    """The shared session store (Redis) failed or is unreachable; the request changed nothing
+    the client was told about, and stateless ``/v1/predict`` keeps working meanwhile."""
+
+    kind = STORE_UNAVAILABLE
+    reason = "store_unavailable"
 
 
 class ShuttingDown(RetryLater):

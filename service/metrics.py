@@ -33,6 +33,7 @@ METRIC_NAMES: tuple[str, ...] = (
     "curve_uncertainty_drift_detected",
     "curve_sessions_active",
     "curve_sessions_evicted_total",
+    "curve_http_requests_in_flight",
     "curve_model_info",
 )
 
@@ -105,6 +106,11 @@ class ServiceMetrics:
         self.queue_depth = Gauge(
             "curve_inference_queue_depth", "Inference jobs waiting for the worker.", registry=r
         )
+        self.in_flight = Gauge(
+            "curve_http_requests_in_flight",
+            "HTTP requests received and not yet answered.",
+            registry=r,
+        )
         # The process's CPU, memory and file descriptors, the interpreter and its GC, as the
         # default registry would export them (this app has a registry of its own).
         ProcessCollector(registry=r)
@@ -117,5 +123,13 @@ class ServiceMetrics:
             self.drift.labels(statistic=statistic).set(0.0)
         for reason in ("ttl", "capacity"):
             self.sessions_evicted.labels(reason=reason)
-        for reason in ("queue_full", "session_capacity", "session_busy", "timeout"):
+        for reason in (
+            "queue_full",
+            "session_capacity",
+            "session_busy",
+            "timeout",
+            "tenant_quota",
+            "shutting_down",
+            "store_unavailable",
+        ):
             self.rejected.labels(reason=reason)

@@ -32,8 +32,8 @@ class Settings(BaseSettings):
     )
     session_store: str = Field(
         "memory",
-        description="`memory` (in-process); a `redis://host:port/db` URL is accepted by the "
-        "settings but refused at startup in this version",
+        description="`memory` (in-process) or a `redis://host:port/db` URL: sessions in Redis, "
+        "shared by every process that names it (`service/store/redis.py`)",
     )
     api_keys: Annotated[tuple[str, ...], NoDecode] = Field(
         (),

@@ -80,6 +80,9 @@ def test_docker_compose_is_valid_and_sets_only_non_defaults() -> None:
     assert "requirements/serve.lock" in " ".join(service["command"])
     assert any("8000" in str(p) for p in service["ports"])
     assert "/health/ready" in " ".join(service["healthcheck"]["test"])
+    # the engine must not kill the container before the drain's grace is over
+    grace = service["stop_grace_period"]
+    assert grace.endswith("s") and float(grace[:-1]) > defaults.shutdown_grace_s
 
 
 def test_readme_settings_table_is_generated_from_the_settings_model() -> None:

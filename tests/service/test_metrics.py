@@ -53,6 +53,8 @@ def test_every_named_metric_is_exposed(client: TestClient) -> None:
     assert value("curve_inference_duration_seconds", stage="compute") >= 0
     assert value("curve_graph_edges") >= 0
     assert value("curve_uncertainty_drift_detected") == 0
+    assert value("curve_http_requests_in_flight") == 1  # the /metrics scrape itself
+    assert value("curve_requests_rejected", reason="tenant_quota") == 0
 
 
 def drift_after(make_client, windows: list) -> tuple[float, float, float]:

@@ -1,0 +1,415 @@
+"""The Redis session store against a real ``redis-server`` (installed by the set-up if missing).
+
+The server runs on loopback on a free port with no persistence, one per module, stopped by PID.
+Without a ``redis-server`` that can be installed the tests fail (they never skip).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import shutil
+import socket
+import subprocess
+import time
+from collections.abc import AsyncIterator, Callable, Iterator
+from contextlib import asynccontextmanager
+from typing import Any
+
+import pytest
+import redis
+
+from service.errors import (
+    FrameOutOfOrder,
+    SessionCapacityExceeded,
+    StoreUnavailable,
+    TenantQuotaExceeded,
+)
+from service.store.base import SessionState, TenantStore
+from service.store.redis import RedisStore
+from tests.service.helpers import WINDOW, FakeClock, frame_json, random_sequence
+from tests.service.test_store import record
+
+SHA_A, SHA_B = "a" * 64, "b" * 64
+
+
+def _ensure_redis_server() -> str:
+    path = shutil.which("redis-server")
+    if path is not None:
+        return path
+    for command in (["apt-get", "update"], ["apt-get", "install", "-y", "redis-server"]):
+        try:
+            done = subprocess.run(command, capture_output=True, text=True, timeout=600)
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            pytest.fail(f"redis-server is not installed and `{' '.join(command)}` failed: {exc}")
+        if done.returncode != 0:
+            pytest.fail(
+                f"redis-server is not installed and `{' '.join(command)}` failed "
+                f"(rc {done.returncode}; no network or no root?): {done.stderr[-500:]}"
+            )
+    path = shutil.which("redis-server")
+    if path is None:
+        pytest.fail("apt-get installed redis-server, but it is not on PATH")
+    return path
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class RedisServer:
+    """One ``redis-server`` process on a fixed loopback port; stop and start it again."""
+
+    def __init__(self, binary: str) -> None:
+        self.binary, self.port = binary, _free_port()
+        self.url = f"redis://127.0.0.1:{self.port}/0"
+        self.process: subprocess.Popen[bytes] | None = None
+
+    def start(self) -> None:
+        self.process = subprocess.Popen(
+            [self.binary, "--bind", "127.0.0.1", "--port", str(self.port), "--save", "",
+             "--appendonly", "no", "--daemonize", "no", "--protected-mode", "yes"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+        client = redis.Redis.from_url(self.url)
+        for _ in range(100):
+            try:
+                client.ping()
+                return
+            except redis.ConnectionError:
+                if self.process.poll() is not None:
+                    pytest.fail(f"redis-server exited with {self.process.returncode} at start")
+                time.sleep(0.05)
+        pytest.fail(f"redis-server did not answer on port {self.port}")
+
+    def stop(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.terminate()  # by its PID, only the process this fixture started
+            self.process.wait(timeout=10)
+        self.process = None
+
+    def admin(self) -> redis.Redis:
+        return redis.Redis.from_url(self.url)
+
+
+@pytest.fixture(scope="module")
+def redis_server() -> Iterator[RedisServer]:
+    server = RedisServer(_ensure_redis_server())
+    server.start()
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+@pytest.fixture
+def server(redis_server: RedisServer) -> RedisServer:
+    """The module's server, running and empty."""
+    if redis_server.process is None:
+        redis_server.start()
+    redis_server.admin().flushall()
+    return redis_server
+
+
+@pytest.fixture
+def anyio_backend() -> str:
+    return "asyncio"
+
+
+@asynccontextmanager
+async def open_store(url: str, **overrides: Any) -> AsyncIterator[RedisStore]:
+    options: dict[str, Any] = dict(namespace=SHA_A, window=WINDOW, ttl_s=60.0, max_sessions=100)
+    store = RedisStore(url, **{**options, **overrides})
+    try:
+        yield store
+    finally:
+        await store.close()
+
+
+async def post(store: Any, session_id: str, index: int, probability: float = 0.5) -> SessionState:
+    """What the use case does with the store for one frame (the model's part left out)."""
+    async with store.lock(session_id):
+        state = await store.get(session_id)
+        if state is None:
+            await store.reserve(session_id)
+            state = SessionState.new(session_id, store.now())
+        state = state.with_frame(
+            record(index),
+            WINDOW,
+            probability=probability,
+            uncertainty=0.25,
+            uncertain=True,
+            now=store.now(),
+        )
+        await store.put(state)
+        return state
+
+
+def assert_same(a: SessionState, b: SessionState) -> None:
+    assert a.session_id == b.session_id
+    assert (a.collision_probability, a.uncertainty, a.uncertain) == (
+        b.collision_probability, b.uncertainty, b.uncertain
+    )  # fmt: skip
+    assert (a.created_at, a.updated_at) == (b.created_at, b.updated_at)
+    assert len(a.frames) == len(b.frames)
+    for x, y in zip(a.frames, b.frames, strict=True):
+        assert (x.frame_index, x.timestamp, x.width, x.height) == (
+            y.frame_index, y.timestamp, y.width, y.height
+        )  # fmt: skip
+        for name in ("nodes", "edges", "embedding"):
+            got, want = getattr(x, name), getattr(y, name)
+            assert got.dtype == want.dtype and got.tobytes() == want.tobytes(), name
+
+
+# ---------------------------------------------------------------------- append, order, trim
+@pytest.mark.anyio
+async def test_frames_round_trip_exactly_and_are_trimmed_to_t(server: RedisServer) -> None:
+    async with open_store(server.url) as store:
+        for k in range(WINDOW + 3):
+            written = await post(store, "s", k, probability=k / 10)
+        read = await store.get("s")
+        assert read is not None
+        assert_same(read, written)
+        assert [f.frame_index for f in read.frames] == [3, 4, 5, 6]
+        assert server.admin().llen(store.prefix + "f:s") == WINDOW  # the list itself, not a view
+        assert await store.count() == 1
+
+
+@pytest.mark.anyio
+@pytest.mark.parametrize("index", [2, 1])
+async def test_a_frame_not_after_the_last_is_refused(server: RedisServer, index: int) -> None:
+    async with open_store(server.url) as store:
+        for k in range(3):
+            await post(store, "s", k)
+        with pytest.raises(FrameOutOfOrder) as refused:
+            await post(store, "s", index)
+        assert refused.value.kind.status == 409
+        assert refused.value.extensions["last_frame_index"] == 2
+        state = await store.get("s")
+        assert state is not None and state.last_frame_index == 2 and len(state.frames) == 3
+
+
+@pytest.mark.anyio
+@pytest.mark.parametrize("existing", [0, 3])
+async def test_the_same_frame_raced_from_many_processes_is_accepted_once(
+    server: RedisServer, existing: int
+) -> None:
+    """Eight clients (eight processes' worth: no shared local lock) post the same frame."""
+    async with open_store(server.url) as first:
+        for k in range(existing):
+            await post(first, "s", k)
+    stores = [RedisStore(server.url, namespace=SHA_A, window=WINDOW, ttl_s=60.0, max_sessions=9)
+              for _ in range(8)]  # fmt: skip
+    try:
+        outcomes = await asyncio.gather(
+            *(post(s, "s", existing) for s in stores), return_exceptions=True
+        )
+    finally:
+        for s in stores:
+            await s.close()
+    accepted = [o for o in outcomes if isinstance(o, SessionState)]
+    refused = [o for o in outcomes if isinstance(o, FrameOutOfOrder)]
+    assert len(accepted) == 1 and len(refused) == 7, outcomes
+    async with open_store(server.url) as store:
+        state = await store.get("s")
+        assert state is not None and [f.frame_index for f in state.frames] == list(
+            range(existing + 1)
+        )
+        # the seven refused reservations were given back: one session, counted once
+        assert await store.count() == 1 and server.admin().zcard(store.prefix + "res") == 0
+
+
+# ---------------------------------------------------------------------- tenants, TTL, capacity
+@pytest.mark.anyio
+async def test_another_tenants_session_is_absent(server: RedisServer) -> None:
+    async with open_store(server.url) as store:
+        a, b = TenantStore(store, "a"), TenantStore(store, "b")
+        await post(a, "s", 0)
+        assert await b.get("s") is None
+        assert not await b.delete("s")
+        state = await a.get("s")
+        assert state is not None and state.session_id == "s"
+        await post(b, "s", 0)  # b's own "s" is a new session, not a's
+        assert await store.count() == 2
+
+
+@pytest.mark.anyio
+async def test_a_tenant_at_its_quota_is_refused_before_any_eviction(server: RedisServer) -> None:
+    async with open_store(server.url, max_sessions_per_tenant=1) as store:
+        await post(TenantStore(store, "a"), "s", 0)
+        with pytest.raises(TenantQuotaExceeded):
+            await post(TenantStore(store, "a"), "t", 0)
+        await post(TenantStore(store, "b"), "s", 0)
+        assert await store.tenant_count("a") == 1 and await store.tenant_count("b") == 1
+
+
+@pytest.mark.anyio
+async def test_idle_sessions_expire_and_each_eviction_is_counted_once(server: RedisServer) -> None:
+    evicted: list[str] = []
+    async with open_store(server.url, ttl_s=0.3, on_evict=evicted.append) as store:
+        await post(store, "swept", 0)
+        await post(store, "read", 0)
+        await asyncio.sleep(0.6)
+        assert not server.admin().exists(store.prefix + "m:read")  # PEXPIRE removed the data
+        assert await store.get("read") is None
+        assert evicted == ["ttl"]
+        assert await store.sweep() == 1
+        assert await store.sweep() == 0
+        assert evicted == ["ttl", "ttl"] and await store.count() == 0
+
+
+@pytest.mark.anyio
+async def test_capacity_evicts_the_least_recently_posted_idle_session(server: RedisServer) -> None:
+    clock, evicted = FakeClock(), []
+    options = dict(max_sessions=2, min_idle_s=5.0, clock=clock, on_evict=evicted.append)
+    async with open_store(server.url, **options) as store:
+        await post(store, "a", 0)
+        clock.advance(1)
+        await post(store, "b", 0)
+        clock.advance(1)
+        await post(store, "a", 1)  # a is used again, b is not
+        with pytest.raises(SessionCapacityExceeded):  # both posted within min_idle_s
+            await post(store, "c", 0)
+        clock.advance(6)
+        await post(store, "c", 0)
+        assert evicted == ["capacity"]
+        assert await store.get("b") is None
+        assert await store.get("a") is not None and await store.get("c") is not None
+
+
+@pytest.mark.anyio
+async def test_the_byte_budget_evicts_idle_sessions(server: RedisServer) -> None:
+    clock, evicted = FakeClock(), []
+    one = _session_bytes(frames=2)
+    options = dict(max_bytes=one * 2, clock=clock, on_evict=evicted.append)
+    async with open_store(server.url, **options) as store:
+        await post(store, "a", 0)
+        await post(store, "a", 1)
+        clock.advance(1)
+        await post(store, "b", 0)
+        await post(store, "b", 1)
+        assert evicted == []
+        clock.advance(1)
+        await post(store, "b", 2)  # b grows past the budget: the idle a goes
+        assert evicted == ["capacity"] and await store.get("a") is None
+        assert int(server.admin().get(store.prefix + "total")) <= one * 2
+
+
+def _session_bytes(frames: int) -> int:
+    state = SessionState.new("x", 0.0)
+    for k in range(frames):
+        state = state.with_frame(
+            record(k), WINDOW, probability=0.5, uncertainty=0.2, uncertain=False, now=0.0
+        )
+    return state.nbytes
+
+
+@pytest.mark.anyio
+async def test_a_released_reservation_frees_its_slot(server: RedisServer) -> None:
+    async with open_store(server.url, max_sessions=1) as store:
+        await store.reserve("a")
+        with pytest.raises(SessionCapacityExceeded):
+            await store.reserve("b")
+        await store.release("a")
+        await store.reserve("b")
+        assert await store.delete("b") is False  # reserved, never stored
+
+
+# ---------------------------------------------------------------------- checkpoint namespace
+@pytest.mark.anyio
+async def test_another_checkpoint_never_reads_the_cached_embeddings(server: RedisServer) -> None:
+    async with (
+        open_store(server.url, namespace=SHA_A) as old,
+        open_store(server.url, namespace=SHA_B) as new,
+    ):
+        written = await post(old, "s", 5)
+        assert await new.get("s") is None
+        fresh = await post(new, "s", 0)  # not 409: the old model's frames are not its own
+        assert fresh.frames[0].frame_index == 0
+        kept = await old.get("s")
+        assert kept is not None
+        assert_same(kept, written)
+
+
+# ---------------------------------------------------------------------- round trips
+@pytest.mark.anyio
+async def test_a_frame_of_a_live_session_costs_two_round_trips(server: RedisServer) -> None:
+    """Counted at the client (every command redis-py sends) and at the server (INFO)."""
+    async with open_store(server.url) as store:
+        await post(store, "s", 0)
+        await post(store, "s", 1)  # the scripts are loaded by now
+        sent: list[str] = []
+        execute = store._redis.execute_command
+
+        async def counting(*args: Any, **kwargs: Any) -> Any:
+            sent.append(str(args[0]))
+            return await execute(*args, **kwargs)
+
+        store._redis.execute_command = counting  # type: ignore[method-assign]
+        admin = server.admin()
+        before = _evalsha_calls(admin)
+        frames = 10
+        for k in range(2, 2 + frames):
+            await post(store, "s", k)
+        assert sent == ["EVALSHA"] * (2 * frames)
+        assert _evalsha_calls(admin) - before == 2 * frames
+        sent.clear()
+        await post(store, "new", 0)  # a new session's first frame adds its admission
+        assert sent == ["EVALSHA"] * 3
+
+
+def _evalsha_calls(admin: redis.Redis) -> int:
+    return int(admin.info("commandstats").get("cmdstat_evalsha", {}).get("calls", 0))
+
+
+# ---------------------------------------------------------------------- faults
+@pytest.mark.anyio
+async def test_an_unreachable_redis_is_store_unavailable(server: RedisServer) -> None:
+    async with open_store(f"redis://127.0.0.1:{_free_port()}/0", socket_timeout_s=0.5) as store:
+        assert await store.ping() is False
+        for call in (
+            lambda: store.get("s"),
+            lambda: store.reserve("s"),
+            lambda: store.delete("s"),
+            lambda: store.sweep(),
+            lambda: store.count(),
+        ):
+            with pytest.raises(StoreUnavailable) as refused:
+                await call()
+            assert refused.value.kind.status == 503
+            assert refused.value.headers["Retry-After"] == "1"
+
+
+FRAMES = [frame_json(f) for f in random_sequence(11, 6)]
+
+
+def frame(index: int) -> dict[str, Any]:
+    return {**FRAMES[index % len(FRAMES)], "frame_index": index}
+
+
+def test_two_apps_share_sessions_and_a_redis_outage_is_503_then_recovers(
+    server: RedisServer, make_client: Callable[..., Any]
+) -> None:
+    one, two = make_client(session_store=server.url), make_client(session_store=server.url)
+    assert one.post("/v1/sessions/s/frames", json=frame(0)).status_code == 200
+    assert two.post("/v1/sessions/s/frames", json=frame(1)).status_code == 200  # "another replica"
+    replay = one.post("/v1/sessions/s/frames", json=frame(1))
+    assert replay.status_code == 409 and replay.json()["last_frame_index"] == 1
+    assert one.get("/v1/sessions/s").json()["window"]["frames"] == 2
+    assert one.get("/health/ready").status_code == 200
+
+    server.stop()
+    down = one.post("/v1/sessions/s/frames", json=frame(2))
+    assert down.status_code == 503, down.text
+    assert down.headers["Retry-After"] == "1"
+    assert down.json()["type"] == "urn:curve:problem:store-unavailable"
+    assert one.get("/v1/sessions/s").status_code == 503
+    assert one.get("/health/ready").status_code == 503
+    assert one.post("/v1/predict", json={"frames": [frame(0), frame(1)]}).status_code == 200
+
+    server.start()  # no persistence: it comes back empty, and the same clients recover
+    assert one.get("/health/ready").status_code == 200
+    assert one.post("/v1/sessions/s/frames", json=frame(0)).status_code == 200
+    assert two.post("/v1/sessions/s/frames", json=frame(1)).status_code == 200
