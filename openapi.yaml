@@ -115,7 +115,8 @@ paths:
               schema:
                 type: integer
         '503':
-          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
+          description: Overloaded, session capacity reached, session store unavailable, not ready, or
+            shutting down (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -175,7 +176,8 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '503':
-          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
+          description: Overloaded, session capacity reached, session store unavailable, not ready, or
+            shutting down (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -242,7 +244,8 @@ paths:
               schema:
                 type: integer
         '503':
-          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
+          description: Overloaded, session capacity reached, session store unavailable, not ready, or
+            shutting down (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -302,7 +305,8 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '503':
-          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
+          description: Overloaded, session capacity reached, session store unavailable, not ready, or
+            shutting down (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -372,7 +376,8 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '503':
-          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
+          description: Overloaded, session capacity reached, session store unavailable, not ready, or
+            shutting down (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -402,7 +407,8 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '503':
-          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
+          description: Overloaded, session capacity reached, session store unavailable, not ready, or
+            shutting down (Retry-After)
           headers:
             Retry-After:
               description: seconds to wait
@@ -451,7 +457,8 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '503':
-          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
+          description: Overloaded, session capacity reached, session store unavailable, not ready, or
+            shutting down (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -509,7 +516,8 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '503':
-          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
+          description: Overloaded, session capacity reached, session store unavailable, not ready, or
+            shutting down (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -561,7 +569,8 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '503':
-          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
+          description: Overloaded, session capacity reached, session store unavailable, not ready, or
+            shutting down (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -619,7 +628,8 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
         '503':
-          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
+          description: Overloaded, session capacity reached, session store unavailable, not ready, or
+            shutting down (Retry-After)
           content:
             application/problem+json:
               schema:
@@ -650,7 +660,8 @@ paths:
               schema:
                 $ref: '#/components/schemas/Liveness'
         '503':
-          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
+          description: Overloaded, session capacity reached, session store unavailable, not ready, or
+            shutting down (Retry-After)
           headers:
             Retry-After:
               description: seconds to wait
@@ -674,7 +685,8 @@ paths:
               schema:
                 $ref: '#/components/schemas/Readiness'
         '503':
-          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
+          description: Overloaded, session capacity reached, session store unavailable, not ready, or
+            shutting down (Retry-After)
           headers:
             Retry-After:
               description: seconds to wait
@@ -711,7 +723,8 @@ paths:
               schema:
                 $ref: '#/components/schemas/ServerLive'
         '503':
-          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
+          description: Overloaded, session capacity reached, session store unavailable, not ready, or
+            shutting down (Retry-After)
           headers:
             Retry-After:
               description: seconds to wait
@@ -735,7 +748,8 @@ paths:
               schema:
                 $ref: '#/components/schemas/ServerReady'
         '503':
-          description: Overloaded, session capacity reached, not ready, or shutting down (Retry-After)
+          description: Overloaded, session capacity reached, session store unavailable, not ready, or
+            shutting down (Retry-After)
           headers:
             Retry-After:
               description: seconds to wait

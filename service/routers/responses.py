@@ -17,7 +17,8 @@ _DESCRIPTIONS = {
     "bad session id",
     429: "Too many requests pending for this session; or, for a new session, the tenant "
     "already holds CURVE_TENANT_MAX_SESSIONS sessions (Retry-After)",
-    503: "Overloaded, session capacity reached, session store unavailable, not ready, or shutting down (Retry-After)",
+    503: "Overloaded, session capacity reached, session store unavailable, not ready, or "
+    "shutting down (Retry-After)",
 }
 _RETRY_AFTER = {"Retry-After": {"description": "seconds to wait", "schema": {"type": "integer"}}}
 
