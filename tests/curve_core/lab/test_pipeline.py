@@ -15,7 +15,8 @@ from curve_core.lab.results import EvaluationReport
 from curve_core.lab.train import TrainConfig
 
 REPO = Path(__file__).resolve().parents[3]
-SHIPPED = REPO / "weights" / "curve-v1"
+SHIPPED = REPO / "weights" / "curve-v2"  # the served default
+CHECKPOINTS = [SHIPPED, REPO / "weights" / "curve-v1"]  # v1 stays reproducible
 
 
 @pytest.mark.slow
@@ -37,10 +38,11 @@ def test_smoke_training_run_writes_a_complete_checkpoint(tmp_path: Path) -> None
     assert {"kl_passes_epoch", "low_auc_epochs", "jaccard"} <= set(loaded.meta["health"])
 
 
-def test_shipped_checkpoint_reproduces_its_recorded_metric_exactly() -> None:
-    if not SHIPPED.with_suffix(".json").exists():
-        pytest.fail("the shipped checkpoint weights/curve-v1 is missing")
-    checkpoint = load_checkpoint(SHIPPED)
+@pytest.mark.parametrize("path", CHECKPOINTS, ids=lambda p: p.name)
+def test_shipped_checkpoint_reproduces_its_recorded_metric_exactly(path: Path) -> None:
+    if not path.with_suffix(".json").exists():
+        pytest.fail(f"the checkpoint {path} is missing")
+    checkpoint = load_checkpoint(path)
     recorded = checkpoint.meta["ci_check"]
     assert {k: recorded[k] for k in CI_CHECK_SET} == CI_CHECK_SET
     again = ci_check(checkpoint.model)
@@ -59,6 +61,11 @@ def test_shipped_checkpoint_has_the_documented_keys() -> None:
         }  # fmt: skip
     prov = meta["provenance"]
     assert {"generator_version", "presets", "seed", "train_config"} <= set(prov)
+    # issue 12: the cue counterfactuals, the shift decomposed and the training health
+    assert {"baselines", "ablations", "cue_effect", "shift_decomposition", "health"} <= set(meta)
+    assert set(meta["cue_effect"]["sets"]) == {"cue_independent", "cue_always", "cue_never"}
+    assert meta["health"]["jaccard"] == pytest.approx(1.0)
+    assert meta["config"]["config_version"] == 2
 
 
 @pytest.mark.slow
