@@ -427,7 +427,29 @@ def mean_test(
     )
 
 
-class DriftWindow:
+class _RecentValues:
+    """The last ``window`` values; :meth:`recent` gives them once ``min_samples`` are in."""
+
+    def __init__(self, *, window: int, min_samples: int) -> None:
+        if window < 1:
+            raise ValueError(f"window must be >= 1, got {window}")
+        self.min_samples = max(1, min(min_samples, window))
+        self.values: deque[float] = deque(maxlen=window)
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+    def append(self, value: float) -> None:
+        self.values.append(float(value))
+
+    def recent(self) -> np.ndarray | None:
+        """The window ``(n,)`` as float64, or ``None`` while it holds fewer than min_samples."""
+        if len(self.values) < self.min_samples:
+            return None
+        return np.fromiter(self.values, dtype=np.float64, count=len(self.values))
+
+
+class DriftWindow(_RecentValues):
     """The last ``window`` values and :func:`drift_test` on them against one reference.
 
     Args:
@@ -441,52 +463,30 @@ class DriftWindow:
     def __init__(
         self, reference_summary: dict[str, Any], rule: DriftRule, *, window: int, min_samples: int
     ) -> None:
-        if window < 1:
-            raise ValueError(f"window must be >= 1, got {window}")
+        super().__init__(window=window, min_samples=min_samples)
         self.reference = rebin(reference_summary, rule.num_bins)
         self.rule = rule
-        self.min_samples = max(1, min(min_samples, window))
-        self.values: deque[float] = deque(maxlen=window)
-
-    def __len__(self) -> int:
-        return len(self.values)
-
-    def append(self, value: float) -> None:
-        self.values.append(float(value))
 
     def test(self) -> DriftTest | None:
         """The rule's verdict on the window; ``None`` while it holds fewer than ``min_samples``."""
-        if len(self.values) < self.min_samples:
-            return None
-        recent = np.fromiter(self.values, dtype=np.float64, count=len(self.values))
-        return drift_test(self.reference, recent, self.rule)
+        recent = self.recent()
+        return None if recent is None else drift_test(self.reference, recent, self.rule)
 
 
-class MeanWindow:
+class MeanWindow(_RecentValues):
     """The last ``window`` values and :func:`mean_test` on them (as :class:`DriftWindow`)."""
 
     def __init__(
         self, reference_summary: dict[str, Any], rule: MeanRule, *, window: int, min_samples: int
     ) -> None:
-        if window < 1:
-            raise ValueError(f"window must be >= 1, got {window}")
+        super().__init__(window=window, min_samples=min_samples)
         self.reference = reference_summary
         self.rule = rule
-        self.min_samples = max(1, min(min_samples, window))
-        self.values: deque[float] = deque(maxlen=window)
-
-    def __len__(self) -> int:
-        return len(self.values)
-
-    def append(self, value: float) -> None:
-        self.values.append(float(value))
 
     def test(self) -> MeanTest | None:
         """The rule's verdict on the window; ``None`` while it holds fewer than ``min_samples``."""
-        if len(self.values) < self.min_samples:
-            return None
-        recent = np.fromiter(self.values, dtype=np.float64, count=len(self.values))
-        return mean_test(self.reference, recent, self.rule)
+        recent = self.recent()
+        return None if recent is None else mean_test(self.reference, recent, self.rule)
 
 
 __all__ = [

@@ -6,21 +6,14 @@ import asyncio
 import logging
 import time
 from collections import Counter, OrderedDict
-from collections.abc import AsyncIterator, Callable
-from contextlib import AbstractAsyncContextManager, asynccontextmanager
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from contextlib import AbstractAsyncContextManager
 
-from service.errors import SessionBusy, SessionCapacityExceeded, TenantQuotaExceeded
+from service.errors import SessionCapacityExceeded, TenantQuotaExceeded
 from service.store.base import EvictionHook, SessionState, SessionStore, tenant_of
+from service.store.locks import SessionLocks
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class _LockEntry:
-    lock: asyncio.Lock = field(default_factory=asyncio.Lock)
-    users: int = 0  # the holder plus the waiters
-    holder: asyncio.Task[object] | None = None
 
 
 class MemoryStore(SessionStore):
@@ -66,7 +59,7 @@ class MemoryStore(SessionStore):
         self._on_evict = on_evict or (lambda reason: None)
         self._clock = clock or time.monotonic
         self._sessions: OrderedDict[str, SessionState] = OrderedDict()
-        self._locks: dict[str, _LockEntry] = {}
+        self._locks = SessionLocks(max_pending, retry_after_s)
         # Admitted new sessions whose first frame is still being computed: they hold a slot,
         # so concurrent new sessions cannot all pass admission and then push live ones out.
         self._reserved: set[str] = set()
@@ -77,36 +70,13 @@ class MemoryStore(SessionStore):
         return self._clock()
 
     def lock(self, session_id: str) -> AbstractAsyncContextManager[None]:
-        return self._lock(session_id)
-
-    @asynccontextmanager
-    async def _lock(self, session_id: str) -> AsyncIterator[None]:
-        entry = self._locks.setdefault(session_id, _LockEntry())
-        if entry.users > self.max_pending:
-            raise SessionBusy(
-                f"session {session_id!r} already has {entry.users} requests in flight",
-                retry_after_s=self.retry_after_s,
-            )
-        entry.users += 1
-        try:
-            async with entry.lock:
-                entry.holder = asyncio.current_task()
-                try:
-                    yield
-                finally:
-                    entry.holder = None
-        finally:
-            entry.users -= 1
-            if entry.users == 0:
-                del self._locks[session_id]
+        return self._locks.hold(session_id)
 
     def _lock_is_mine(self, session_id: str) -> bool:
-        entry = self._locks.get(session_id)
-        return entry is not None and entry.holder is asyncio.current_task()
+        return self._locks.holder(session_id) is asyncio.current_task()
 
     def _locked(self, session_id: str) -> bool:
-        entry = self._locks.get(session_id)
-        return entry is not None and entry.users > 0
+        return self._locks.in_use(session_id)
 
     def _expired(self, state: SessionState, now: float) -> bool:
         return now - state.updated_at > self.ttl_s

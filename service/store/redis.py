@@ -51,9 +51,8 @@ import asyncio
 import json
 import logging
 import time
-from collections.abc import AsyncIterator, Awaitable, Callable
-from contextlib import AbstractAsyncContextManager, asynccontextmanager
-from dataclasses import dataclass
+from collections.abc import Awaitable, Callable
+from contextlib import AbstractAsyncContextManager
 from typing import Any, TypeVar
 
 import redis.asyncio as aioredis
@@ -63,13 +62,13 @@ from redis.exceptions import RedisError
 
 from service.errors import (
     FrameOutOfOrder,
-    SessionBusy,
     SessionCapacityExceeded,
     StoreUnavailable,
     TenantQuotaExceeded,
 )
 from service.store.base import EvictionHook, SessionState, SessionStore
 from service.store.codec import frame_from_dict, frame_to_dict
+from service.store.locks import SessionLocks
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -235,13 +234,6 @@ return existed
 _SWEEP = _LUA_COMMON + "return sweep(tonumber(ARGV[2]), tonumber(ARGV[3]))\n"
 
 
-@dataclass
-class _LockEntry:
-    lock: asyncio.Lock
-    users: int = 0  # the holder plus the waiters
-    holder: asyncio.Task[object] | None = None
-
-
 def _text(value: bytes | str) -> str:
     return value.decode() if isinstance(value, bytes) else value
 
@@ -294,7 +286,7 @@ class RedisStore(SessionStore):
         self.prefix = f"curve:{{{namespace}}}:"
         self._on_evict = on_evict or (lambda reason: None)
         self._clock = clock or time.time
-        self._locks: dict[str, _LockEntry] = {}
+        self._locks = SessionLocks(max_pending, retry_after_s)
         # No client-side retry: a resent append whose first reply was lost would answer 409 for
         # a frame that was applied; a 503 lets the client retry, and its 409 then says so.
         self._redis = aioredis.from_url(
@@ -340,34 +332,12 @@ class RedisStore(SessionStore):
 
     # ------------------------------------------------------------------ locks
     def lock(self, session_id: str) -> AbstractAsyncContextManager[None]:
-        return self._lock(session_id)
-
-    @asynccontextmanager
-    async def _lock(self, session_id: str) -> AsyncIterator[None]:
-        entry = self._locks.setdefault(session_id, _LockEntry(asyncio.Lock()))
-        if entry.users > self.max_pending:
-            raise SessionBusy(
-                f"session {session_id!r} already has {entry.users} requests in flight",
-                retry_after_s=self.retry_after_s,
-            )
-        entry.users += 1
-        try:
-            async with entry.lock:
-                entry.holder = asyncio.current_task()
-                try:
-                    yield
-                finally:
-                    entry.holder = None
-        finally:
-            entry.users -= 1
-            if entry.users == 0:
-                del self._locks[session_id]
+        return self._locks.hold(session_id)
 
     # ------------------------------------------------------------------ sessions
     async def get(self, session_id: str) -> SessionState | None:
-        entry = self._locks.get(session_id)
         # A session another request of this process holds is in use (its frame is computing).
-        spare = entry is not None and entry.holder not in (None, asyncio.current_task())
+        spare = self._locks.holder(session_id) not in (None, asyncio.current_task())
         reply = await self._run("get", session_id, self.now(), self.ttl_s, int(spare))
         if int(reply[0]) != 2:
             self._evicted("ttl", int(reply[0]))

@@ -158,10 +158,10 @@ async def test_a_client_gone_while_waiting_for_its_session_lock_is_not_applied(
             call = asyncio.create_task(
                 post_then_disconnect(app, "/v1/sessions/s/frames", FRAMES[1], gone)
             )
-            await until(lambda: store._locks[key].users == 2)
+            await until(lambda: store._locks.users(key) == 2)
             gone.set()
             assert await asyncio.wait_for(call, 5) == []
-            assert store._locks[key].users == 1  # it left the lock's queue
+            assert store._locks.users(key) == 1  # it left the lock's queue
         info = (await client.get("/v1/sessions/s")).json()
         assert info["last_frame_index"] == FRAMES[0]["frame_index"]
 

@@ -228,7 +228,7 @@ async def test_too_many_waiting_on_one_session_is_429(make_settings) -> None:
         store, key = app.state.store, f"{DEFAULT_TENANT}/busy"  # the tenant's key of "busy"
         async with store.lock(key):  # as if a post to "busy" were in flight
             waiting = asyncio.create_task(client.post("/v1/sessions/busy/frames", json=frame(0)))
-            await until(lambda: store._locks[key].users == 2)
+            await until(lambda: store._locks.users(key) == 2)
             refused = await client.post("/v1/sessions/busy/frames", json=frame(1))
             assert refused.status_code == 429
             assert refused.json()["type"] == "urn:curve:problem:session-busy"

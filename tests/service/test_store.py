@@ -141,7 +141,7 @@ async def test_lock_serialises_and_bounds_waiters() -> None:
     second.set()
     await asyncio.gather(t1, t2)
     assert order == ["1+", "1-", "2+", "2-"]
-    assert store._locks == {}  # no entry left behind
+    assert len(store._locks) == 0  # no entry left behind
 
 
 @pytest.mark.anyio
