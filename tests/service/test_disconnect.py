@@ -6,11 +6,9 @@ import asyncio
 import json
 import threading
 import time
-from collections.abc import AsyncIterator, Callable
-from contextlib import asynccontextmanager
+from collections.abc import Callable
 from typing import Any
 
-import httpx
 import pytest
 from fastapi import FastAPI
 from prometheus_client.parser import text_string_to_metric_families
@@ -18,6 +16,7 @@ from prometheus_client.parser import text_string_to_metric_families
 from service.auth import DEFAULT_TENANT
 from service.main import create_app
 from tests.service.helpers import frame_json, random_sequence
+from tests.service.test_limits import running
 
 FRAMES = [frame_json(f) for f in random_sequence(5, 4)]
 
@@ -25,14 +24,6 @@ FRAMES = [frame_json(f) for f in random_sequence(5, 4)]
 @pytest.fixture
 def anyio_backend() -> str:
     return "asyncio"
-
-
-@asynccontextmanager
-async def running(app: FastAPI) -> AsyncIterator[httpx.AsyncClient]:
-    async with app.router.lifespan_context(app):
-        transport = httpx.ASGITransport(app=app)
-        async with httpx.AsyncClient(transport=transport, base_url="http://test") as client:
-            yield client
 
 
 class Gate:

@@ -8,8 +8,6 @@ import signal
 import subprocess
 import threading
 import time
-from collections.abc import AsyncIterator
-from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +21,7 @@ from service.drain import Drain
 from service.main import create_app
 from tests.live_server import free_port, start_server, stop
 from tests.service.helpers import WINDOW, frame_json, random_sequence
+from tests.service.test_limits import running
 
 FRAMES = [frame_json(f) for f in random_sequence(3, WINDOW)]
 PROBLEM = "application/problem+json"
@@ -31,14 +30,6 @@ PROBLEM = "application/problem+json"
 @pytest.fixture
 def anyio_backend() -> str:
     return "asyncio"
-
-
-@asynccontextmanager
-async def running(app: FastAPI) -> AsyncIterator[httpx.AsyncClient]:
-    async with app.router.lifespan_context(app):
-        transport = httpx.ASGITransport(app=app)
-        async with httpx.AsyncClient(transport=transport, base_url="http://test") as client:
-            yield client
 
 
 def rejected(text: str, reason: str) -> float:
