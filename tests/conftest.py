@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +14,7 @@ from curve_core.config import CurveConfig
 from curve_core.drift import summarise
 from curve_core.model.curve import CurveModel
 from tests.factories import tiny_config
+from tests.redis_server import RedisServer, ensure_redis_server
 from tests.service.helpers import SMALL, model_outputs, reference_frames
 
 
@@ -49,3 +50,14 @@ def checkpoint_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("weights") / "curve-test"
     save_checkpoint(model, path, name="curve-test", version="0.1.0", meta={"reference": reference})
     return path
+
+
+@pytest.fixture(scope="module")
+def redis_server() -> Iterator[RedisServer]:
+    """A running ``redis-server`` of the module's own (see :mod:`tests.redis_server`)."""
+    server = RedisServer(ensure_redis_server())
+    server.start()
+    try:
+        yield server
+    finally:
+        server.stop()

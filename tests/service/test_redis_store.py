@@ -7,11 +7,7 @@ Without a ``redis-server`` that can be installed the tests fail (they never skip
 from __future__ import annotations
 
 import asyncio
-import shutil
-import socket
-import subprocess
-import time
-from collections.abc import AsyncIterator, Callable, Iterator
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from typing import Any
 
@@ -26,82 +22,12 @@ from service.errors import (
 )
 from service.store.base import SessionState, TenantStore
 from service.store.redis import RedisStore
+from tests.live_server import free_port
+from tests.redis_server import RedisServer
 from tests.service.helpers import WINDOW, FakeClock, frame_json, random_sequence
 from tests.service.test_store import record
 
 SHA_A, SHA_B = "a" * 64, "b" * 64
-
-
-def _ensure_redis_server() -> str:
-    path = shutil.which("redis-server")
-    if path is not None:
-        return path
-    for command in (["apt-get", "update"], ["apt-get", "install", "-y", "redis-server"]):
-        try:
-            done = subprocess.run(command, capture_output=True, text=True, timeout=600)
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            pytest.fail(f"redis-server is not installed and `{' '.join(command)}` failed: {exc}")
-        if done.returncode != 0:
-            pytest.fail(
-                f"redis-server is not installed and `{' '.join(command)}` failed "
-                f"(rc {done.returncode}; no network or no root?): {done.stderr[-500:]}"
-            )
-    path = shutil.which("redis-server")
-    if path is None:
-        pytest.fail("apt-get installed redis-server, but it is not on PATH")
-    return path
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class RedisServer:
-    """One ``redis-server`` process on a fixed loopback port; stop and start it again."""
-
-    def __init__(self, binary: str) -> None:
-        self.binary, self.port = binary, _free_port()
-        self.url = f"redis://127.0.0.1:{self.port}/0"
-        self.process: subprocess.Popen[bytes] | None = None
-
-    def start(self) -> None:
-        self.process = subprocess.Popen(
-            [self.binary, "--bind", "127.0.0.1", "--port", str(self.port), "--save", "",
-             "--appendonly", "no", "--daemonize", "no", "--protected-mode", "yes"],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )  # fmt: skip
-        client = redis.Redis.from_url(self.url)
-        for _ in range(100):
-            try:
-                client.ping()
-                return
-            except redis.ConnectionError:
-                if self.process.poll() is not None:
-                    pytest.fail(f"redis-server exited with {self.process.returncode} at start")
-                time.sleep(0.05)
-        pytest.fail(f"redis-server did not answer on port {self.port}")
-
-    def stop(self) -> None:
-        if self.process is not None and self.process.poll() is None:
-            self.process.terminate()  # by its PID, only the process this fixture started
-            self.process.wait(timeout=10)
-        self.process = None
-
-    def admin(self) -> redis.Redis:
-        return redis.Redis.from_url(self.url)
-
-
-@pytest.fixture(scope="module")
-def redis_server() -> Iterator[RedisServer]:
-    server = RedisServer(_ensure_redis_server())
-    server.start()
-    try:
-        yield server
-    finally:
-        server.stop()
 
 
 @pytest.fixture
@@ -367,7 +293,7 @@ def _evalsha_calls(admin: redis.Redis) -> int:
 # ---------------------------------------------------------------------- faults
 @pytest.mark.anyio
 async def test_an_unreachable_redis_is_store_unavailable(server: RedisServer) -> None:
-    async with open_store(f"redis://127.0.0.1:{_free_port()}/0", socket_timeout_s=0.5) as store:
+    async with open_store(f"redis://127.0.0.1:{free_port()}/0", socket_timeout_s=0.5) as store:
         assert await store.ping() is False
         for call in (
             lambda: store.get("s"),
