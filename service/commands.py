@@ -5,8 +5,12 @@ from __future__ import annotations
 import argparse
 import logging
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from curve_core.cli.command import Command
+
+if TYPE_CHECKING:  # imported by the handler only: `curve --help` stays light
+    from pydantic import ValidationError
 
 log = logging.getLogger(__name__)
 
@@ -20,22 +24,48 @@ def _serve_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="checkpoint stem or .json (default: CURVE_CHECKPOINT)",
     )
+    parser.add_argument(
+        "--workers", type=int, default=None, help="worker processes (default: CURVE_WORKERS)"
+    )
 
 
 def _serve(args: argparse.Namespace) -> int:
     try:
+        from pydantic import ValidationError
+
         from service.main import create_app
-        from service.server import serve
+        from service.server import serve, serve_workers
         from service.settings import Settings
     except ImportError as exc:  # pragma: no cover - depends on the installed extras
         log.error("serving needs the serve extra (pip install -e '.[serve]'): %s", exc)
         return 2
-    given = {"host": args.host, "port": args.port, "checkpoint": args.checkpoint}
+    given = {
+        "host": args.host,
+        "port": args.port,
+        "checkpoint": args.checkpoint,
+        "workers": args.workers,
+    }
     overrides = {key: value for key, value in given.items() if value is not None}
-    settings = Settings(**overrides)  # the rest (and defaults for these) from CURVE_* variables
+    try:
+        settings = Settings(**overrides)  # the rest (and defaults for these) from CURVE_* variables
+    except ValidationError as exc:  # a clear message and status 2, not a traceback
+        log.error("invalid settings: %s", "; ".join(_setting_errors(exc)))
+        return 2
     log.info("serving %s on %s:%d", settings.checkpoint, settings.host, settings.port)
-    # Limits, timeouts and the drain on SIGTERM: service/server.py.
+    # Limits, timeouts, the drain on SIGTERM and several workers: service/server.py.
+    if settings.workers > 1:
+        return serve_workers(settings)
     return serve(create_app(settings), settings)
+
+
+def _setting_errors(exc: ValidationError) -> list[str]:
+    """``CURVE_NAME: message`` for each error of the settings (pydantic's own text otherwise)."""
+    errors = []
+    for error in exc.errors():
+        field = "_".join(str(part) for part in error["loc"]).upper()
+        message = error["msg"].removeprefix("Value error, ")
+        errors.append(f"CURVE_{field}: {message}" if field else message)
+    return errors
 
 
 serve = Command(

@@ -174,8 +174,12 @@ class InferenceTimeout(RetryLater):
 
 
 class StoreUnavailable(RetryLater):
-    """The shared session store (Redis) failed or is unreachable; the request changed nothing
-    the client was told about, and stateless ``/v1/predict`` keeps working meanwhile."""
+    """The shared session store (Redis) failed or is unreachable; stateless ``/v1/predict``
+    keeps working meanwhile, and sessions do again once it answers (no restart).
+
+    A read, an admission or a delete changed nothing. A posted frame may or may not have been
+    stored (the store's reply was lost, :mod:`service.store.redis`): the client retries the same
+    frame, and a 409 whose ``last_frame_index`` is that frame's index says it had been."""
 
     kind = STORE_UNAVAILABLE
     reason = "store_unavailable"

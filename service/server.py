@@ -15,17 +15,52 @@ so its ``h11_max_incomplete_event_size``, is not used):
   503, no new session), uvicorn keeps accepting for ``CURVE_SHUTDOWN_LAME_DUCK_S``, and every
   request is answered by ``CURVE_SHUTDOWN_GRACE_S`` after the signal
   (:class:`service.middleware.DrainMiddleware`); uvicorn's own timeout is a backstop after it.
+
+Several workers (``CURVE_WORKERS`` > 1, allowed with a shared session store only: the settings
+refuse it with ``memory``). :func:`serve_workers` binds the listening socket once in the parent,
+then starts that many child processes (multiprocessing ``spawn``: nothing of the parent's torch
+or event loop is inherited). Each child builds the app with ``create_app(settings)``, so it has
+its own model, inference thread, queue and metrics, and runs a :class:`DrainingServer` on the
+shared socket (the kernel hands each new connection to one of them). The parent serves nothing:
+
+- SIGTERM or SIGINT is forwarded as SIGTERM to every worker, from the parent's signal handler,
+  so each starts its drain at once; a second SIGINT (Ctrl+C twice) is forwarded as SIGINT, which
+  makes uvicorn quit without waiting. The parent waits for the workers (for the grace, the
+  backstop and :data:`WORKER_STOP_MARGIN_S` at most; then SIGKILL) and exits 0.
+- A worker that exits by itself (a crash, a failed start) is not restarted: the parent drains
+  the others and exits non-zero (3 when the worker failed at start-up, as one process does; 1
+  otherwise), so the orchestrator sees one failed replica and replaces it, rather than a parent
+  hiding a crash loop behind a half-served socket.
+- A worker whose parent is gone (killed with SIGKILL) drains and exits by itself
+  (:func:`_watch_parent`): no orphan holds the port.
+
+``/metrics`` and the health probes are then per process: a request reaches whichever worker
+accepted its connection, so a scrape shows that one worker's counters, histograms and drift
+state. Successive scrapes of one port may reach different workers, so a counter's series jumps
+between their values (``rate()`` reads the drops as resets): with several workers, ``/metrics``
+tells that the port serves, not the replica's totals. Where the figures matter, run one worker
+per container and scale the replicas (Prometheus scrapes each). prometheus_client's
+multiprocess mode is not used: it does not cover ``Info`` (``curve_model_info``) nor the
+process and GC collectors, keeps its values in files shared by every registry of a process
+(each test's app has its own registry today), and must be set up before the first import.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
+import multiprocessing
+import os
+import signal
 import socket
+import threading
+import time
 from dataclasses import dataclass
 from http import HTTPStatus
+from multiprocessing.connection import wait
 from types import FrameType
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import uvicorn
 from fastapi import FastAPI
@@ -38,6 +73,9 @@ from service.drain import Drain
 from service.errors import CONCURRENCY_LIMIT, HEADERS_TOO_LARGE, problem_response
 from service.settings import Settings
 
+if TYPE_CHECKING:
+    from multiprocessing.process import BaseProcess
+
 log = logging.getLogger(__name__)
 
 # Seconds uvicorn waits past the drain's deadline before it cancels what is left: time for the
@@ -45,6 +83,11 @@ log = logging.getLogger(__name__)
 BACKSTOP_S = 1.0
 # Probes that must answer however loaded the process is (the concurrency limit spares them).
 EXEMPT_PATHS = frozenset({"/health/live", "/v2/health/live"})
+# Seconds the parent of several workers waits past their grace and backstop before SIGKILL.
+WORKER_STOP_MARGIN_S = 5.0
+# How often a worker checks that its parent is alive, seconds.
+PARENT_POLL_S = 0.5
+STARTUP_FAILURE = 3  # uvicorn's exit status when start-up fails
 
 
 @dataclass(frozen=True)
@@ -239,4 +282,109 @@ def serve(app: FastAPI, settings: Settings) -> int:
         uvicorn_config(app, settings), app.state.drain, settings.shutdown_grace_s
     )
     server.run()
-    return 0 if server.started else 3  # uvicorn's STARTUP_FAILURE
+    return 0 if server.started else STARTUP_FAILURE
+
+
+def serve_workers(settings: Settings) -> int:
+    """Run ``settings.workers`` worker processes on one socket until SIGTERM or SIGINT; the exit
+    status (0 after a signal, 3 if a worker failed at start-up, 1 if one exited by itself)."""
+    # uvicorn's own binding (SO_REUSEADDR, IPv6 hosts, the "running on" line), inheritable.
+    config = uvicorn.Config(
+        "service.main:create_app",
+        host=settings.host,
+        port=settings.port,
+        log_level=settings.log_level,
+    )
+    sock = config.bind_socket()
+    context = multiprocessing.get_context("spawn")
+    level = logging.getLogger().getEffectiveLevel()
+    workers = [
+        context.Process(
+            target=_run_worker,
+            args=(settings, sock, os.getpid(), level),
+            name=f"curve-worker-{k}",
+        )
+        for k in range(settings.workers)
+    ]
+    signals: list[int] = []
+
+    def forward(sig: int, frame: FrameType | None) -> None:
+        # The first signal drains every worker at once; a second SIGINT makes them quit.
+        if not signals:
+            _kill_all(workers, signal.SIGTERM)
+        elif sig == signal.SIGINT:
+            _kill_all(workers, signal.SIGINT)
+        signals.append(sig)
+
+    previous = {sig: signal.signal(sig, forward) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        with sock:  # closed once the workers hold it: a port nobody accepts on refuses
+            for worker in workers:
+                worker.start()  # the socket is passed to the child by the time this returns
+        log.info("started %d workers, pids %s", len(workers), [w.pid for w in workers])
+        status = _supervise(workers, signals)
+        # Again after a signal: a worker started after it has not had it yet (twice is harmless).
+        _kill_all(workers, signal.SIGTERM)
+        _join_all(workers, settings.shutdown_grace_s + BACKSTOP_S + WORKER_STOP_MARGIN_S)
+        return status
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _supervise(workers: list[BaseProcess], signals: list[int]) -> int:
+    """Wait until a signal comes (0) or a worker exits by itself (1, or 3 if it failed to start)."""
+    while not signals:
+        wait([w.sentinel for w in workers], timeout=0.5)
+        for worker in workers:
+            if worker.exitcode is not None and not signals:
+                log.error(
+                    "worker %s (pid %s) exited with %s: stopping the others",
+                    worker.name,
+                    worker.pid,
+                    worker.exitcode,
+                )
+                return STARTUP_FAILURE if worker.exitcode == STARTUP_FAILURE else 1
+    return 0
+
+
+def _kill_all(workers: list[BaseProcess], sig: int) -> None:
+    for worker in workers:
+        if worker.pid is not None and worker.exitcode is None:
+            with contextlib.suppress(ProcessLookupError):  # exited since (not yet reaped)
+                os.kill(worker.pid, sig)  # by PID: only the processes this parent started
+
+
+def _join_all(workers: list[BaseProcess], timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    for worker in workers:
+        if worker.pid is None:  # never started: the start itself failed
+            continue
+        worker.join(max(0.0, deadline - time.monotonic()))
+        if worker.exitcode is None:
+            log.error("worker %s (pid %s) did not stop in time: SIGKILL", worker.name, worker.pid)
+            worker.kill()
+            worker.join()
+
+
+def _run_worker(settings: Settings, sock: socket.socket, parent_pid: int, level: int) -> None:
+    """One worker process: its own app (model, inference thread, metrics) on the shared socket."""
+    from curve_core.cli import LOG_FORMAT
+    from service.main import create_app  # here: the parent never builds an app
+
+    logging.basicConfig(level=level, format=LOG_FORMAT)
+    threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
+    app = create_app(settings)
+    server = DrainingServer(
+        uvicorn_config(app, settings), app.state.drain, settings.shutdown_grace_s
+    )
+    server.run(sockets=[sock])
+    raise SystemExit(0 if server.started else STARTUP_FAILURE)
+
+
+def _watch_parent(parent_pid: int) -> None:
+    """SIGTERM this worker (a drain, then exit) once its parent is gone."""
+    while os.getppid() == parent_pid:
+        time.sleep(PARENT_POLL_S)
+    log.warning("parent %d is gone: draining", parent_pid)
+    os.kill(os.getpid(), signal.SIGTERM)

@@ -35,6 +35,14 @@ class Settings(BaseSettings):
         description="`memory` (in-process) or a `redis://host:port/db` URL: sessions in Redis, "
         "shared by every process that names it (`service/store/redis.py`)",
     )
+    workers: int = Field(
+        1,
+        ge=1,
+        description="worker processes of `curve serve` on one listening socket, each with its "
+        "own model, inference thread and `/metrics`; more than 1 needs a shared "
+        "`CURVE_SESSION_STORE` (`redis://`), and is refused with `memory` "
+        "(`service/server.py`)",
+    )
     api_keys: Annotated[tuple[str, ...], NoDecode] = Field(
         (),
         description="comma-separated keys, each a tenant (`name=key`, or a bare key named "
@@ -239,6 +247,19 @@ class Settings(BaseSettings):
     def _store_url(cls, value: str) -> str:
         if value != "memory" and not value.startswith(("redis://", "rediss://")):
             raise ValueError("CURVE_SESSION_STORE must be 'memory' or a redis://host:port/db URL")
+        return value
+
+    @field_validator("workers")
+    @classmethod
+    def _workers_share_a_store(cls, value: int, info: ValidationInfo) -> int:
+        # Each worker is a process of its own: with the in-process store each would hold its
+        # own sessions, and a client's next frame could land on one that never saw the others.
+        if value > 1 and info.data.get("session_store") == "memory":  # None: already refused
+            raise ValueError(
+                f"{value} workers need a shared session store: set "
+                "CURVE_SESSION_STORE=redis://host:port/db (with the in-process store, memory, "
+                "each worker would hold sessions of its own)"
+            )
         return value
 
 

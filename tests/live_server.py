@@ -52,6 +52,20 @@ def stop(process: subprocess.Popen[bytes]) -> int:
     return process.returncode
 
 
+def wait_ready(process: subprocess.Popen[bytes], url: str, timeout_s: float = 60) -> None:
+    """Return once ``url`` answers ``/health/ready`` with 200; fail if ``process`` exits first."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        assert process.poll() is None, process.stdout.read().decode()  # type: ignore[union-attr]
+        try:
+            if httpx.get(f"{url}/health/ready", timeout=1).status_code == 200:
+                return
+        except httpx.TransportError:
+            pass
+        assert time.monotonic() < deadline, "server did not become ready"
+        time.sleep(0.1)
+
+
 @contextmanager
 def live_server(checkpoint: Path, **env: str) -> Iterator[str]:
     """Start a server, wait until it is ready, yield its URL; stop it (gracefully) after."""
@@ -59,16 +73,7 @@ def live_server(checkpoint: Path, **env: str) -> Iterator[str]:
     process = start_server(checkpoint, port, **env)
     url = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + 60
-        while True:
-            assert process.poll() is None, process.stdout.read().decode()  # type: ignore[union-attr]
-            try:
-                if httpx.get(f"{url}/health/ready", timeout=1).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            assert time.monotonic() < deadline, "server did not become ready"
-            time.sleep(0.1)
+        wait_ready(process, url)
         yield url
     finally:
         # uvicorn shuts down gracefully, then re-raises the signal it caught.

@@ -1,53 +1,55 @@
 """A real ``redis-server`` for tests: installed by the set-up if missing (Debian package),
 bound to loopback on a free port with no persistence unless asked, stopped by PID.
 
+``RedisServer(binary, aof_dir=path)`` persists every write to an append-only file in ``path``
+(``--appendfsync always``: a write is on disk before its reply is sent), so a server stopped,
+or killed, and started again on the same port comes back with every acknowledged write.
+
 Without a ``redis-server`` that can be installed the tests fail (they never skip).
 """
 
 from __future__ import annotations
 
-import shutil
+import signal
 import subprocess
 import time
+from pathlib import Path
 
 import pytest
 import redis
 
+from tests.debian import ensure_tool
 from tests.live_server import free_port
 
 
 def ensure_redis_server() -> str:
-    path = shutil.which("redis-server")
-    if path is not None:
-        return path
-    for command in (["apt-get", "update"], ["apt-get", "install", "-y", "redis-server"]):
-        try:
-            done = subprocess.run(command, capture_output=True, text=True, timeout=600)
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            pytest.fail(f"redis-server is not installed and `{' '.join(command)}` failed: {exc}")
-        if done.returncode != 0:
-            pytest.fail(
-                f"redis-server is not installed and `{' '.join(command)}` failed "
-                f"(rc {done.returncode}; no network or no root?): {done.stderr[-500:]}"
-            )
-    path = shutil.which("redis-server")
-    if path is None:
-        pytest.fail("apt-get installed redis-server, but it is not on PATH")
-    return path
+    return ensure_tool("redis-server", "redis-server")
 
 
 class RedisServer:
-    """One ``redis-server`` process on a fixed loopback port; stop and start it again."""
+    """One ``redis-server`` process on a fixed loopback port; stop and start it again.
 
-    def __init__(self, binary: str) -> None:
-        self.binary, self.port = binary, free_port()
+    Args:
+        binary (str): the ``redis-server`` executable (:func:`ensure_redis_server`).
+        aof_dir (Path, optional): where to keep an append-only file fsynced at every write, so a
+            restart keeps the data (default: None, no persistence: a restart comes back empty).
+    """
+
+    def __init__(self, binary: str, *, aof_dir: Path | None = None) -> None:
+        self.binary, self.port, self.aof_dir = binary, free_port(), aof_dir
         self.url = f"redis://127.0.0.1:{self.port}/0"
         self.process: subprocess.Popen[bytes] | None = None
+
+    def _persistence(self) -> list[str]:
+        if self.aof_dir is None:
+            return ["--appendonly", "no"]
+        self.aof_dir.mkdir(parents=True, exist_ok=True)
+        return ["--appendonly", "yes", "--appendfsync", "always", "--dir", str(self.aof_dir)]
 
     def start(self) -> None:
         self.process = subprocess.Popen(
             [self.binary, "--bind", "127.0.0.1", "--port", str(self.port), "--save", "",
-             "--appendonly", "no", "--daemonize", "no", "--protected-mode", "yes"],
+             *self._persistence(), "--daemonize", "no", "--protected-mode", "yes"],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )  # fmt: skip
@@ -62,10 +64,15 @@ class RedisServer:
                 time.sleep(0.05)
         pytest.fail(f"redis-server did not answer on port {self.port}")
 
-    def stop(self) -> None:
+    def stop(self, sig: signal.Signals = signal.SIGTERM) -> None:
+        """Stop it by its PID (only the process this object started); ``SIGKILL``: a crash."""
         if self.process is not None and self.process.poll() is None:
-            self.process.terminate()  # by its PID, only the process this fixture started
-            self.process.wait(timeout=10)
+            self.process.send_signal(sig)
+            try:
+                self.process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
         self.process = None
 
     def admin(self) -> redis.Redis:

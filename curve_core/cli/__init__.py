@@ -17,6 +17,8 @@ from importlib.metadata import PackageNotFoundError, entry_points, version
 from curve_core.cli.command import Command
 
 ENTRY_POINT_GROUP = "curve.commands"
+# The root logger's format (``curve serve`` sets it again in each of its worker processes).
+LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 DISTRIBUTION = "curve-risk"
 
 
@@ -67,6 +69,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser(argv, discover()).parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
-        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        format=LOG_FORMAT,
     )
     return int(args.handler(args) or 0)

@@ -41,8 +41,31 @@ Round trips per frame: one script for :meth:`get` and one for :meth:`put` (the a
 session's first frame adds one for :meth:`reserve`. Scripts run by ``EVALSHA`` (``SCRIPT LOAD``
 once per script after a Redis restart).
 
-Any Redis error (unreachable, timeout, a refused command) is raised as
-:class:`service.errors.StoreUnavailable`: 503 with ``Retry-After``, never a 500.
+Faults. Any Redis error (unreachable, a timeout, a refused command, ``LOADING`` while a restarted
+server reads its append-only file) is raised as :class:`service.errors.StoreUnavailable`: 503
+with ``Retry-After``, never a 500; :meth:`ping` is false meanwhile, so ``/health/ready`` is 503
+(liveness is untouched: a restart of the service would not help). The socket timeout
+(``socket_timeout_s``, connect and command) bounds a hung or partitioned Redis: 503 within it,
+not at the request deadline. Nothing is retried: a resent append whose first reply was lost
+would answer 409 for a frame that was applied. Recovery needs no restart of the service:
+
+- redis-py checks each pooled connection as it hands it out, before anything is sent on it; one
+  that the stopped Redis closed is reopened there, so no command is ever resent, and the first
+  request after Redis returns is served;
+- a restarted Redis has an empty script cache: the first ``EVALSHA`` of each script answers
+  ``NOSCRIPT`` (which means it did not run) and redis-py's ``Script`` loads it and runs it once;
+  safe for the append too, because nothing ran the first time.
+
+What a 503 says. From :meth:`get`, :meth:`reserve`, :meth:`delete`: nothing was changed. From
+the append, the outcome is unknown: Redis may have run the script and died, or been cut off,
+before its reply arrived; the problem's ``detail`` says so. The client retries the same frame and
+gets 200 (it had not been stored) or 409 ``frame-out-of-order`` whose ``last_frame_index`` is
+that very frame (it had: the 409 is the acknowledgement the 503 lost). That an acknowledged
+frame survives a Redis restart is Redis's persistence: with ``appendonly yes`` and ``appendfsync
+always`` a write is on disk before its reply is sent, so even a killed Redis comes back with every
+acknowledged frame (``tests/service/test_redis_faults.py``); ``everysec`` can lose the last second
+or two of them at a crash; without persistence a restart loses every session (a client's next
+frame then starts a new one).
 """
 
 from __future__ import annotations
@@ -234,6 +257,14 @@ return existed
 _SWEEP = _LUA_COMMON + "return sweep(tonumber(ARGV[2]), tonumber(ARGV[3]))\n"
 
 
+_UNAVAILABLE = "the session store is unavailable; retry later (stateless /v1/predict is served)"
+# The append is the one command whose failure leaves its outcome unknown (see the docstring).
+_APPEND_UNKNOWN = (
+    "the session store is unavailable and the frame may or may not have been stored; retry the "
+    "same frame later: a 409 whose last_frame_index is this frame_index means it was"
+)
+
+
 def _text(value: bytes | str) -> str:
     return value.decode() if isinstance(value, bytes) else value
 
@@ -311,19 +342,18 @@ class RedisStore(SessionStore):
     def now(self) -> float:
         return self._clock()
 
-    async def _call(self, operation: Callable[[], Awaitable[T]]) -> T:
+    async def _call(
+        self, operation: Callable[[], Awaitable[T]], *, detail: str = _UNAVAILABLE
+    ) -> T:
         try:
             return await operation()
         except (RedisError, OSError) as exc:
             log.warning("session store (Redis) failed: %s", exc)
-            raise StoreUnavailable(
-                "the session store is unavailable; retry later (stateless /v1/predict is served)",
-                retry_after_s=self.retry_after_s,
-            ) from None
+            raise StoreUnavailable(detail, retry_after_s=self.retry_after_s) from None
 
-    async def _run(self, name: str, *args: Any) -> Any:
+    async def _run(self, name: str, *args: Any, detail: str = _UNAVAILABLE) -> Any:
         script = self._scripts[name]
-        return await self._call(lambda: script(keys=[], args=[self.prefix, *args]))
+        return await self._call(lambda: script(keys=[], args=[self.prefix, *args]), detail=detail)
 
     def _evicted(self, reason: str, n: int) -> None:
         for _ in range(int(n)):
@@ -393,6 +423,7 @@ class RedisStore(SessionStore):
             repr(state.created_at),
             repr(state.updated_at),
             *(json.dumps(frame_to_dict(f)) for f in frames),
+            detail=_APPEND_UNKNOWN,
         )
 
     async def delete(self, session_id: str) -> bool:

@@ -1,4 +1,7 @@
-"""``openapi.yaml`` is what the app serves; ``docker-compose.yml`` is valid and consistent."""
+"""``openapi.yaml`` is what the app serves; the README settings table and make targets hold.
+
+(``docker-compose.yml`` and the image: tests/deploy/test_stack_config.py.)
+"""
 
 from __future__ import annotations
 
@@ -65,24 +68,6 @@ def test_openapi_documents_the_contract(client: TestClient) -> None:
 def test_problem_types_are_distinct() -> None:
     assert len({k.type for k in KINDS}) == len(KINDS)
     assert all(k.type.startswith("urn:curve:problem:") for k in KINDS)
-
-
-def test_docker_compose_is_valid_and_sets_only_non_defaults() -> None:
-    compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
-    service = compose["services"]["curve"]
-    env = {k.removeprefix("CURVE_").lower(): v for k, v in service["environment"].items()}
-    assert set(env) <= set(Settings.model_fields), set(env) - set(Settings.model_fields)
-    parsed = Settings(**env)  # values parse
-    defaults = Settings()
-    # A value equal to its default would be a second copy of it, free to drift.
-    assert all(getattr(parsed, k) != getattr(defaults, k) for k in env), env
-    assert "curve serve" in " ".join(service["command"])
-    assert "requirements/serve.lock" in " ".join(service["command"])
-    assert any("8000" in str(p) for p in service["ports"])
-    assert "/health/ready" in " ".join(service["healthcheck"]["test"])
-    # the engine must not kill the container before the drain's grace is over
-    grace = service["stop_grace_period"]
-    assert grace.endswith("s") and float(grace[:-1]) > defaults.shutdown_grace_s
 
 
 def test_readme_settings_table_is_generated_from_the_settings_model() -> None:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import asyncio
 import os
 import signal
-import subprocess
 import threading
 import time
 from pathlib import Path
@@ -19,7 +18,7 @@ from prometheus_client.parser import text_string_to_metric_families
 
 from service.drain import Drain
 from service.main import create_app
-from tests.live_server import free_port, start_server, stop
+from tests.live_server import free_port, start_server, stop, wait_ready
 from tests.service.helpers import WINDOW, frame_json, random_sequence
 from tests.service.test_limits import running
 
@@ -135,19 +134,6 @@ async def test_the_drain_cuts_off_tracked_requests_and_spares_released_ones() ->
 
 
 # --------------------------------------------------------------------------- a real server
-def wait_ready(process: subprocess.Popen[bytes], url: str, timeout_s: float = 60) -> None:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        assert process.poll() is None, process.stdout.read().decode()  # type: ignore[union-attr]
-        try:
-            if httpx.get(f"{url}/health/ready", timeout=1).status_code == 200:
-                return
-        except httpx.TransportError:
-            pass
-        assert time.monotonic() < deadline, "server did not become ready"
-        time.sleep(0.1)
-
-
 async def predicts_in_flight(url: str, n: int) -> tuple[list[asyncio.Task[Any]], Any]:
     """``n`` predicts on ``n`` connections, returned once each has been sent whole."""
     sent = asyncio.Semaphore(0)
