@@ -58,12 +58,6 @@ paths:
           description: seconds this request may take; shortens CURVE_REQUEST_TIMEOUT_S
           title: X-Request-Timeout
         description: seconds this request may take; shortens CURVE_REQUEST_TIMEOUT_S
-      requestBody:
-        required: true
-        content:
-          application/json:
-            schema:
-              $ref: '#/components/schemas/FrameIn'
       responses:
         '200':
           description: Successful Response
@@ -126,6 +120,12 @@ paths:
               description: seconds to wait
               schema:
                 type: integer
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/FrameIn'
   /v1/sessions/{session_id}:
     get:
       tags:

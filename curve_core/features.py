@@ -27,6 +27,7 @@ CATEGORIES: tuple[str, ...] = (
 )
 CATEGORY_INDEX: dict[str, int] = {name: i for i, name in enumerate(CATEGORIES)}
 NUM_GEOMETRY = 6
+NO_TRACK = np.iinfo(np.int64).min  # ``track_id`` of anchors and untracked detections
 FEATURE_DIM = NUM_GEOMETRY + len(CATEGORIES)  # 15
 
 
@@ -78,15 +79,6 @@ class FeatureError(ValueError):
     """A detection that cannot be turned into a feature row (unknown category, bad box)."""
 
 
-def one_hot(category: str) -> np.ndarray:
-    """The 9-dim one-hot vector of ``category``; raises :class:`FeatureError` if unknown."""
-    if category not in CATEGORY_INDEX:
-        raise FeatureError(f"unknown category {category!r}; expected one of {list(CATEGORIES)}")
-    vec = np.zeros(len(CATEGORIES), dtype=np.float32)
-    vec[CATEGORY_INDEX[category]] = 1.0
-    return vec
-
-
 def geometry(boxes: np.ndarray) -> np.ndarray:
     """Normalised boxes (M, 4) -> the six geometric features (M, 6): corners, width, height."""
     boxes = np.asarray(boxes, dtype=np.float32)
@@ -113,6 +105,80 @@ def detection_boxes(detections: Sequence[Detection]) -> np.ndarray:
     return boxes
 
 
+def category_indices(categories: Sequence[str]) -> np.ndarray:
+    """One-hot positions ``int64 (M,)`` of ``categories``; raises :class:`FeatureError` if one is
+    unknown."""
+    try:
+        return np.array([CATEGORY_INDEX[c] for c in categories], dtype=np.int64)
+    except KeyError as exc:
+        raise FeatureError(
+            f"unknown category {exc.args[0]!r}; expected one of {list(CATEGORIES)}"
+        ) from None
+
+
+@dataclass(frozen=True)
+class FrameBoxes:
+    """A frame whose detections are columns, not objects: what a request body becomes.
+
+    ``boxes`` are ``float64 (M, 4)`` pixels ``(xL, yT, xR, yB)`` (not clipped), ``categories``
+    ``int64 (M,)`` indices into ``CATEGORIES``, ``track_ids`` ``int64 (M,)`` with ``NO_TRACK``
+    for a detection without one.
+    """
+
+    width: int
+    height: int
+    boxes: np.ndarray
+    categories: np.ndarray
+    track_ids: np.ndarray
+    frame_index: int = 0
+    timestamp: float | None = None
+
+    def __len__(self) -> int:
+        return len(self.categories)
+
+    @classmethod
+    def from_frame(cls, frame: Frame) -> FrameBoxes:
+        """Columns of ``frame``'s detections (raises :class:`FeatureError` for a bad one)."""
+        detections = frame.detections
+        return cls(
+            frame.width,
+            frame.height,
+            detection_boxes(detections),
+            category_indices([d.category for d in detections]),
+            track_ids([d.track_id for d in detections]),
+            frame.frame_index,
+            frame.timestamp,
+        )
+
+
+def track_ids(ids: Sequence[int | None]) -> np.ndarray:
+    """``int64 (M,)`` track ids, ``NO_TRACK`` where there is none."""
+    return np.array([NO_TRACK if t is None else t for t in ids], dtype=np.int64)
+
+
+def object_features(boxes: np.ndarray, categories: np.ndarray) -> np.ndarray:
+    """Feature rows (eq. object_feature) of normalised boxes ``(M, 4)`` and category indices
+    ``(M,)`` -> ``float32 (M, 15)``."""
+    onehots = np.eye(len(CATEGORIES), dtype=np.float32)[categories]  # (M, 9)
+    return np.concatenate([geometry(boxes), onehots], axis=1)
+
+
+def anchor_features(anchors: Sequence[Anchor]) -> np.ndarray:
+    """Feature rows of ``anchors`` ``float32 (A, 15)``: the same in every frame."""
+    boxes = np.array([a.box for a in anchors], dtype=np.float64).reshape(-1, 4)
+    return object_features(boxes, category_indices([a.category for a in anchors]))
+
+
+def box_features(frame: FrameBoxes, anchors: Sequence[Anchor] | np.ndarray) -> np.ndarray:
+    """Features of one frame, anchors first; ``anchors`` may be their precomputed
+    :func:`anchor_features` rows. Returns ``float32 (A + M, 15)``."""
+    if frame.width <= 0 or frame.height <= 0:
+        raise FeatureError(f"image size must be positive, got {frame.width}x{frame.height}")
+    scale = np.array([frame.width, frame.height, frame.width, frame.height], dtype=np.float64)
+    rows = anchors if isinstance(anchors, np.ndarray) else anchor_features(anchors)
+    return np.concatenate([rows, object_features(frame.boxes / scale, frame.categories)])
+
+
 def frame_features(frame: Frame, anchors: Sequence[Anchor]) -> np.ndarray:
     """Features of one frame, anchors first.
 
@@ -125,14 +191,7 @@ def frame_features(frame: Frame, anchors: Sequence[Anchor]) -> np.ndarray:
     """
     if frame.width <= 0 or frame.height <= 0:
         raise FeatureError(f"image size must be positive, got {frame.width}x{frame.height}")
-    scale = np.array([frame.width, frame.height, frame.width, frame.height], dtype=np.float64)
-    det_boxes = detection_boxes(frame.detections)
-    boxes = np.concatenate(
-        [np.array([a.box for a in anchors], dtype=np.float64).reshape(-1, 4), det_boxes / scale]
-    )
-    categories = [a.category for a in anchors] + [d.category for d in frame.detections]
-    onehots = np.stack([one_hot(c) for c in categories]) if categories else np.zeros((0, 9))
-    return np.concatenate([geometry(boxes), onehots.astype(np.float32)], axis=1)
+    return box_features(FrameBoxes.from_frame(frame), anchors)
 
 
 def add_box_noise(

@@ -21,7 +21,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from curve_core.features import CATEGORIES, CATEGORY_INDEX, Anchor, Detection
+from curve_core.features import CATEGORIES, CATEGORY_INDEX, NO_TRACK, Anchor, FrameBoxes
 from curve_core.model.outputs import FrameEncoding
 
 EDGE_DTYPE = np.dtype(
@@ -42,7 +42,6 @@ NODE_DTYPE = np.dtype(
         ("track_id", np.int64),
     ]
 )
-NO_TRACK = np.iinfo(np.int64).min  # ``track_id`` of anchors and untracked detections
 
 
 def edge_blocks(encoding: FrameEncoding) -> list[np.ndarray]:
@@ -62,21 +61,18 @@ def edge_blocks(encoding: FrameEncoding) -> list[np.ndarray]:
     return np.split(block, np.cumsum(counts)[:-1])
 
 
-def node_block(
-    anchors: Sequence[Anchor], detections: Sequence[Detection], width: int, height: int
-) -> np.ndarray:
+def node_block(anchors: Sequence[Anchor], frame: FrameBoxes) -> np.ndarray:
     """A frame's nodes, anchors first (their normalised boxes scaled to this image's pixels)."""
-    block = np.empty(len(anchors) + len(detections), dtype=NODE_DTYPE)
+    block = np.empty(len(anchors) + len(frame), dtype=NODE_DTYPE)
     k = len(anchors)
-    block["category"] = [CATEGORY_INDEX[a.category] for a in anchors] + [
-        CATEGORY_INDEX[d.category] for d in detections
-    ]
-    scale = np.array([width, height, width, height], dtype=np.float64)
+    block["category"][:k] = [CATEGORY_INDEX[a.category] for a in anchors]
+    block["category"][k:] = frame.categories
+    scale = np.array([frame.width, frame.height, frame.width, frame.height], dtype=np.float64)
     block["bbox"][:k] = np.array([a.box for a in anchors], dtype=np.float64).reshape(-1, 4) * scale
-    block["bbox"][k:] = np.array([d.bbox for d in detections], dtype=np.float64).reshape(-1, 4)
+    block["bbox"][k:] = frame.boxes
     block["anchor"] = np.arange(len(block)) < k
     block["track_id"][:k] = NO_TRACK
-    block["track_id"][k:] = [NO_TRACK if d.track_id is None else d.track_id for d in detections]
+    block["track_id"][k:] = frame.track_ids
     return block
 
 

@@ -7,15 +7,19 @@ a thread hand-off per request each (measured: the largest item of the per-frame 
 from __future__ import annotations
 
 import asyncio
+from dataclasses import dataclass
 from typing import Annotated, Any
 
 from fastapi import Depends, Header, Path, Request, Security
+from fastapi.exceptions import RequestValidationError
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
+from pydantic import ValidationError
 
 from service.drain import Drain
 from service.engine import Engine
 from service.errors import NotReady
 from service.metrics import ServiceMetrics
+from service.schemas.common import DetectionCapExceeded, FrameIn
 from service.settings import Settings
 from service.store.base import SessionStore, TenantStore
 
@@ -31,37 +35,48 @@ async def get_settings(request: Request) -> Settings:
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 
 
-async def get_deadline(
-    request: Request,
-    settings: SettingsDep,
-    x_request_timeout: Annotated[
-        float | None,
-        Header(gt=0, description="seconds this request may take; shortens CURVE_REQUEST_TIMEOUT_S"),
-    ] = None,
-) -> float:
-    """The request's deadline on the event loop's clock (``asyncio.timeout_at``)."""
+RequestTimeout = Annotated[
+    float | None,
+    Header(gt=0, description="seconds this request may take; shortens CURVE_REQUEST_TIMEOUT_S"),
+]
+
+
+def _deadline(settings: Settings, x_request_timeout: float | None) -> float:
     budget = settings.request_timeout_s
     if x_request_timeout is not None:
         budget = min(budget, x_request_timeout)
     return asyncio.get_running_loop().time() + budget
 
 
+async def get_deadline(settings: SettingsDep, x_request_timeout: RequestTimeout = None) -> float:
+    """The request's deadline on the event loop's clock (``asyncio.timeout_at``)."""
+    return _deadline(settings, x_request_timeout)
+
+
 DeadlineDep = Annotated[float, Depends(get_deadline)]
 
 
-async def get_engine(request: Request) -> Engine:
+def _engine(request: Request) -> Engine:
     engine: Engine | None = getattr(request.app.state, "engine", None)
     if engine is None or not engine.running:
         raise NotReady("the model is not loaded")
     return engine
 
 
-async def get_store(request: Request) -> SessionStore:
-    """The request's tenant's view of the session store."""
+def _store(request: Request) -> SessionStore:
     store: SessionStore | None = getattr(request.app.state, "store", None)
     if store is None:
         raise NotReady("the session store is not open")
     return TenantStore(store, request.state.tenant)
+
+
+async def get_engine(request: Request) -> Engine:
+    return _engine(request)
+
+
+async def get_store(request: Request) -> SessionStore:
+    """The request's tenant's view of the session store."""
+    return _store(request)
 
 
 async def get_metrics(request: Request) -> ServiceMetrics:
@@ -78,6 +93,28 @@ async def get_drain(request: Request) -> Drain:
 
 
 DrainDep = Annotated[Drain, Depends(get_drain)]
+
+
+@dataclass(frozen=True)
+class FrameContext:
+    """What posting a frame needs: the engine, the tenant's store, the deadline, the drain."""
+
+    engine: Engine
+    store: SessionStore
+    deadline: float
+    drain: Drain
+
+
+async def frame_context(request: Request, x_request_timeout: RequestTimeout = None) -> FrameContext:
+    """:class:`FrameContext` as one dependency: FastAPI's solver costs CPU per dependency per
+    request, and this is the hot route (BENCHMARKS.md)."""
+    state = request.app.state
+    return FrameContext(
+        _engine(request), _store(request), _deadline(state.settings, x_request_timeout), state.drain
+    )
+
+
+FrameContextDep = Annotated[FrameContext, Depends(frame_context)]
 
 
 # The detection cap, before the schema: FastAPI parses the JSON body (``request.json()``, kept on
@@ -100,9 +137,34 @@ async def _json_body(request: Request) -> Any:
         return None
 
 
-async def cap_frame_detections(request: Request, engine: EngineDep) -> None:
-    """422 for a frame body over ``CURVE_MAX_DETECTIONS``, before its detections are validated."""
-    _check_counts(engine, [await _json_body(request)])
+def _body_errors(exc: ValidationError) -> list[dict[str, Any]]:
+    """pydantic's errors located as FastAPI locates a body's (``("body", ...)``)."""
+    return [{**err, "loc": ("body", *err["loc"])} for err in exc.errors(include_url=False)]
+
+
+async def frame_body(request: Request) -> FrameIn:
+    """The posted frame, parsed and validated in one pass of pydantic-core's JSON parser.
+
+    FastAPI's own body parameter decodes the JSON into Python objects, then validates those
+    (measured: the largest share of the route's own work). The detection cap
+    (``CURVE_MAX_DETECTIONS``) is checked before any detection is validated.
+    """
+    engine = _engine(request)
+    body = await request.body()
+    if not body:
+        missing = {"type": "missing", "loc": ("body",), "msg": "Field required", "input": None}
+        raise RequestValidationError([missing])
+    try:
+        return FrameIn.model_validate_json(
+            body, context={"max_detections": engine.limits.max_detections}
+        )
+    except DetectionCapExceeded as exc:
+        raise engine.limits.over_cap(exc.frame_index or 0, exc.detections) from None
+    except ValidationError as exc:
+        raise RequestValidationError(_body_errors(exc)) from None
+
+
+FrameBody = Annotated[FrameIn, Depends(frame_body)]
 
 
 async def cap_window_detections(request: Request, engine: EngineDep) -> None:

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from curve_core.checkpoint import Checkpoint, CheckpointError, load_checkpoint
-from curve_core.features import Frame, frame_features
+from curve_core.features import Frame, FrameBoxes, frame_features
 from service.drift import DriftMonitor
 from service.inference.inputs import FrameLimits, PreparedFrame
 from service.inference.monitor import PredictionMonitor
@@ -114,7 +114,7 @@ class Engine:
         return self.runner.is_uncertain(uncertainty)
 
     # ------------------------------------------------------------------ work
-    def prepare(self, frame: Frame) -> PreparedFrame:
+    def prepare(self, frame: FrameBoxes | Frame) -> PreparedFrame:
         """Check a frame against the limits, clip its boxes, compute features and nodes."""
         return self.limits.prepare(frame)
 

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from curve_core.features import Frame
+from curve_core.features import Frame, FrameBoxes
 from service.drain import Drain
 from service.engine import Engine
 from service.errors import FrameOutOfOrder, InferenceTimeout, InvalidInput, ShuttingDown
@@ -74,7 +74,7 @@ async def post_frame(
     store: SessionStore,
     engine: Engine,
     session_id: str,
-    frame: Frame,
+    frame: FrameBoxes | Frame,
     deadline: float | None = None,
     drain: Drain | None = None,
 ) -> WindowPrediction:

@@ -8,11 +8,19 @@ boxes into the image and computes the model's features and the graph's node bloc
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
-from curve_core.features import Anchor, Detection, FeatureError, Frame, frame_features
+from curve_core.features import (
+    Anchor,
+    FeatureError,
+    Frame,
+    FrameBoxes,
+    anchor_features,
+    box_features,
+)
 from curve_core.graph import node_block
 from service.errors import InvalidInput
 
@@ -44,46 +52,63 @@ class FrameLimits:
     bbox_tolerance: float
     anchors: Sequence[Anchor]
 
+    @cached_property
+    def anchor_rows(self) -> np.ndarray:
+        """The anchors' feature rows ``float32 (A, 15)``, the same in every frame."""
+        return anchor_features(self.anchors)
+
+    def over_cap(self, frame_index: int, detections: int) -> InvalidInput:
+        """The error of a frame with ``detections`` over ``max_detections``."""
+        return InvalidInput(
+            f"frame {frame_index} has {detections} detections; "
+            f"at most {self.max_detections} are accepted"
+        )
+
     def check_count(self, frame_index: int, detections: int) -> None:
         if detections > self.max_detections:
-            raise InvalidInput(
-                f"frame {frame_index} has {detections} detections; "
-                f"at most {self.max_detections} are accepted"
-            )
+            raise self.over_cap(frame_index, detections)
 
-    def clip(self, frame: Frame) -> list[Detection]:
-        """Boxes clipped into the image; a box further out than the tolerance is refused."""
+    def clip(self, frame: FrameBoxes) -> np.ndarray:
+        """Boxes ``(M, 4)`` clipped into the image; a box further out than the tolerance is
+        refused."""
         w, h, tol = frame.width, frame.height, self.bbox_tolerance
-        clipped = []
-        for k, det in enumerate(frame.detections):
-            x_l, y_t, x_r, y_b = det.bbox
-            if x_l < -tol * w or y_t < -tol * h or x_r > (1 + tol) * w or y_b > (1 + tol) * h:
-                raise InvalidInput(
-                    f"detections[{k}].bbox {list(det.bbox)} lies outside the {w}x{h} image "
-                    f"by more than {tol:.0%} of its size"
-                )
-            box = (min(max(x_l, 0.0), w), min(max(y_t, 0.0), h),
-                   min(max(x_r, 0.0), w), min(max(y_b, 0.0), h))  # fmt: skip
-            clipped.append(Detection(det.category, box, det.track_id, det.score))
-        return clipped
+        size = np.array([w, h, w, h], dtype=np.float64)
+        boxes = frame.boxes
+        outside = (boxes[:, :2] < -tol * size[:2]).any(axis=1) | (
+            boxes[:, 2:] > (1 + tol) * size[2:]
+        ).any(axis=1)
+        if outside.any():
+            k = int(np.flatnonzero(outside)[0])
+            raise InvalidInput(
+                f"detections[{k}].bbox {boxes[k].tolist()} lies outside the {w}x{h} image "
+                f"by more than {tol:.0%} of its size"
+            )
+        return np.clip(boxes, 0.0, size)
 
-    def prepare(self, frame: Frame) -> PreparedFrame:
+    def prepare(self, frame: FrameBoxes | Frame) -> PreparedFrame:
         """Check ``frame``, clip its boxes, compute its features and node block.
 
         Raises:
             InvalidInput: too many detections, a box outside the image beyond the tolerance,
-                or a frame with no object at all (a checkpoint without anchors).
+                a detection the core refuses, or a frame with no object at all (a checkpoint
+                without anchors).
         """
-        self.check_count(frame.frame_index, len(frame.detections))
-        clipped = self.clip(frame)
-        core = Frame(frame.width, frame.height, clipped, frame.frame_index, frame.timestamp)
         try:
-            features = frame_features(core, self.anchors)
+            if isinstance(frame, Frame):
+                self.check_count(frame.frame_index, len(frame.detections))
+                frame = FrameBoxes.from_frame(frame)
+            self.check_count(frame.frame_index, len(frame))
+            clipped = replace(frame, boxes=self.clip(frame))
+            features = box_features(clipped, self.anchor_rows)
         except FeatureError as exc:  # the core's own guard; the schemas normally catch it first
             raise InvalidInput(str(exc)) from exc
         if len(features) == 0:
             raise InvalidInput("a frame needs at least one object (the checkpoint has no anchors)")
-        nodes = node_block(self.anchors, clipped, frame.width, frame.height)
         return PreparedFrame(
-            frame.frame_index, frame.timestamp, frame.width, frame.height, features, nodes
+            frame.frame_index,
+            frame.timestamp,
+            frame.width,
+            frame.height,
+            features,
+            node_block(self.anchors, clipped),
         )

@@ -4,25 +4,23 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Query, Response, status
+from fastapi import APIRouter, Query, Response, status
 
 from service import sessions as usecases
-from service.deps import (
-    DeadlineDep,
-    DrainDep,
-    EngineDep,
-    SessionId,
-    StoreDep,
-    cap_frame_detections,
-)
+from service.deps import EngineDep, FrameBody, FrameContextDep, SessionId, StoreDep
 from service.errors import SessionNotFound
 from service.graphs import frame_graph, graph_stats, window_info
 from service.routers.responses import AUTH, BODY, problems
-from service.schemas.common import FrameIn, ModelRef
+from service.schemas.common import ModelRef
 from service.schemas.sessions import FrameResponse, SessionGraph, SessionInfo
 from service.store.base import SessionState
 
 router = APIRouter(prefix="/v1/sessions", tags=["sessions"])
+# The frame is parsed by a dependency (``frame_body``), so its schema is declared here.
+FRAME_BODY = {
+    "required": True,
+    "content": {"application/json": {"schema": {"$ref": "#/components/schemas/FrameIn"}}},
+}
 
 
 async def _existing(store: StoreDep, session_id: str) -> SessionState:
@@ -37,23 +35,21 @@ async def _existing(store: StoreDep, session_id: str) -> SessionState:
     response_model=FrameResponse,
     summary="Post one frame; get the window's prediction",
     responses=problems(*AUTH, *BODY, 409, 429, 503),
-    dependencies=[Depends(cap_frame_detections)],
+    openapi_extra={"requestBody": FRAME_BODY},
 )
 async def post_frame(
     session_id: SessionId,
-    frame: FrameIn,
-    engine: EngineDep,
-    store: StoreDep,
-    deadline: DeadlineDep,
-    drain: DrainDep,
+    frame: FrameBody,
+    context: FrameContextDep,
     include_graph: Annotated[bool, Query(description="false omits the graph")] = True,
 ) -> FrameResponse:
     """The first frame creates the session; later ones need a higher ``frame_index``.
 
     While the server drains (SIGTERM), existing sessions are served and a new one is 503.
     """
+    engine = context.engine
     prediction = await usecases.post_frame(
-        store, engine, session_id, frame.to_core(), deadline, drain
+        context.store, engine, session_id, frame.to_boxes(), context.deadline, context.drain
     )
     return FrameResponse(
         session_id=session_id,

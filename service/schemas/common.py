@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
-from curve_core.features import CATEGORIES, Detection, Frame
+from curve_core.features import CATEGORIES, CATEGORY_INDEX, Detection, Frame, FrameBoxes, track_ids
 
 # The detector's category vocabulary (SPEC §2, one-hot order); anything else is a 422.
 Category = Literal[CATEGORIES]  # type: ignore[valid-type]
@@ -24,6 +25,18 @@ EXAMPLE_FRAME = {
         {"category": "ped", "bbox": [1010.0, 350.0, 1050.0, 460.0], "track_id": 12, "score": 0.8},
     ],
 }
+
+
+class DetectionCapExceeded(Exception):
+    """A frame with more detections than the validation context's ``max_detections``.
+
+    Not a ``ValueError``, so pydantic lets it through instead of folding it into a validation
+    error: the route answers it with the service's own 422.
+    """
+
+    def __init__(self, frame_index: int | None, detections: int, cap: int) -> None:
+        super().__init__(frame_index, detections, cap)
+        self.frame_index, self.detections, self.cap = frame_index, detections, cap
 
 
 class Schema(BaseModel):
@@ -69,6 +82,29 @@ class FrameIn(Schema):
     detections: list[DetectionIn] = Field(
         default_factory=list, description="at most CURVE_MAX_DETECTIONS"
     )
+
+    @field_validator("detections", mode="before")
+    @classmethod
+    def _cap_before_validation(cls, value: Any, info: ValidationInfo) -> Any:
+        """With a ``max_detections`` context, a frame over the cap is refused before any of its
+        detections is validated (a 12,000-detection body costs its JSON parse, no more)."""
+        cap = (info.context or {}).get("max_detections")
+        if cap is not None and isinstance(value, list) and len(value) > cap:
+            raise DetectionCapExceeded(info.data.get("frame_index"), len(value), cap)
+        return value
+
+    def to_boxes(self) -> FrameBoxes:
+        """The ``curve_core`` frame as columns, one array each (boxes still in pixels)."""
+        detections = self.detections
+        return FrameBoxes(
+            width=self.image.width,
+            height=self.image.height,
+            boxes=np.array([d.bbox for d in detections], dtype=np.float64).reshape(-1, 4),
+            categories=np.array([CATEGORY_INDEX[d.category] for d in detections], np.int64),
+            track_ids=track_ids([d.track_id for d in detections]),
+            frame_index=self.frame_index,
+            timestamp=self.timestamp,
+        )
 
     def to_core(self) -> Frame:
         """The ``curve_core`` frame (boxes still in pixels, not yet clipped)."""

@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
 from curve_core.batching import pad_features
 from curve_core.checkpoint import load_checkpoint
 from curve_core.features import Detection, Frame
+from curve_core.frame_json import frame_to_json
 from curve_core.graph import EDGE_DTYPE, NO_TRACK, edge_blocks
 from service.errors import InvalidInput
 from service.inference.inputs import FrameLimits
 from service.inference.runner import ModelRunner
+from service.schemas.common import FrameIn
 from tests.service.helpers import WINDOW, model_outputs, random_sequence
 
 
@@ -89,3 +93,22 @@ def test_edge_blocks_equal_the_models_edge_list(runner: ModelRunner, limits: Fra
         ]
         for name in ("score", "sigma", "weight"):
             np.testing.assert_allclose(block[name], [getattr(e, name) for e in listed], rtol=1e-6)
+
+
+def test_a_frame_prepared_from_columns_equals_one_prepared_from_objects(
+    limits: FrameLimits,
+) -> None:
+    """The route's path (the body's columns, ``FrameIn.to_boxes``) and the core's ``Frame`` give
+    the same features and nodes, clipping included."""
+    sticking_out = Frame(
+        200,
+        100,
+        [Detection("ped", (-2.0, 10.0, 203.0, 101.0), 3), Detection("car", (5, 5, 20, 20))],
+    )
+    for frames in [[sticking_out], *(random_sequence(seed, 3, max_det=8) for seed in range(5))]:
+        for frame in frames:
+            body = FrameIn.model_validate_json(json.dumps(frame_to_json(frame)))
+            columns, objects = limits.prepare(body.to_boxes()), limits.prepare(frame)
+            np.testing.assert_array_equal(columns.features, objects.features)
+            assert columns.nodes.tobytes() == objects.nodes.tobytes()
+            assert (columns.frame_index, columns.timestamp) == (frame.frame_index, frame.timestamp)

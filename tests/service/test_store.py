@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from curve_core.features import Anchor, Detection
+from curve_core.features import Anchor, Detection, Frame, FrameBoxes
 from curve_core.graph import EDGE_DTYPE, node_block
 from service.errors import SessionBusy, SessionCapacityExceeded
 from service.records import GraphFrame
@@ -32,7 +32,7 @@ def record(index: int, dim: int = 3) -> GraphFrame:
         timestamp=index / 10,
         width=128,
         height=72,
-        nodes=node_block(anchors, detections, 128, 72),
+        nodes=node_block(anchors, FrameBoxes.from_frame(Frame(128, 72, detections))),
         edges=edges,
         embedding=np.arange(dim, dtype=np.float32) / 7 + index,
     )
