@@ -63,8 +63,8 @@ async def _sweep_forever(store: SessionStore, period_s: float) -> None:
         await asyncio.sleep(period_s)
         try:
             await store.sweep()
-        except Exception:  # a failed sweep is retried at the next period
-            log.exception("session sweep failed")
+        except Exception as exc:  # retried at the next period; no stack trace every period
+            log.warning("session sweep failed (retried in %.0f s): %r", period_s, exc)
 
 
 def _problem_only_openapi(app: FastAPI) -> Callable[[], dict[str, Any]]:

@@ -46,12 +46,12 @@ def _graph_frame(prepared: PreparedFrame, result: JobResult, k: int) -> GraphFra
 
 
 @contextlib.asynccontextmanager
-async def _deadline(deadline: float | None, retry_after_s: int) -> AsyncIterator[None]:
+async def _deadline(deadline: float | None, retry_after_s: int) -> AsyncIterator[asyncio.Timeout]:
     """Everything inside, lock wait included, ends by ``deadline`` (None: never) or is undone
-    (503)."""
+    (503); the caller may lift the deadline (``reschedule(None)``) for a step that must finish."""
     try:
-        async with asyncio.timeout_at(deadline):
-            yield
+        async with asyncio.timeout_at(deadline) as timeout:
+            yield timeout
     except TimeoutError:
         raise InferenceTimeout(
             "no answer within the request's deadline (CURVE_REQUEST_TIMEOUT_S or "
@@ -81,9 +81,10 @@ async def post_frame(
     """Add one frame to a session (creating it) and predict over its window.
 
     Only the new frame is encoded; the frames before it contribute their cached embeddings.
-    Nothing is written unless the whole step succeeds by ``deadline`` (event-loop time): the
-    store's ``put`` is the step's last, and a store's ``put`` is atomic. The same holds when
-    the step is cancelled (its client went away, or the drain's grace ended).
+    Nothing is written unless every step before the store's ``put`` (the last, and atomic)
+    succeeds by ``deadline`` (event-loop time); a ``put`` once started is not cut by the
+    deadline, so a 503 ``inference-timeout`` always means the frame was not applied. A step
+    cancelled before its ``put`` (its client went away, the drain's grace ended) writes nothing.
 
     Raises:
         InvalidInput: the frame breaks a limit (before the session is touched).
@@ -92,7 +93,7 @@ async def post_frame(
         SessionBusy, SessionCapacityExceeded, Overloaded, InferenceTimeout: retry later.
     """
     prepared = engine.prepare(frame)
-    async with _deadline(deadline, engine.retry_after_s), store.lock(session_id):
+    async with _deadline(deadline, engine.retry_after_s) as timeout, store.lock(session_id):
         state = await store.get(session_id)
         if state is not None and frame.frame_index <= state.last_frame_index:
             raise FrameOutOfOrder(
@@ -119,6 +120,9 @@ async def post_frame(
             uncertain=engine.is_uncertain(result.uncertainty),
             now=store.now(),
         )
+        # A started write is let finish: a network store may apply a put it was interrupted in,
+        # and the 503 of the deadline says the frame was not applied.
+        timeout.reschedule(None)
         await store.put(prediction_state)
     return WindowPrediction(
         frames=prediction_state.frames,
