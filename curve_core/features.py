@@ -156,11 +156,18 @@ def track_ids(ids: Sequence[int | None]) -> np.ndarray:
     return np.array([NO_TRACK if t is None else t for t in ids], dtype=np.int64)
 
 
+_ONE_HOT = np.eye(len(CATEGORIES), dtype=np.float32)  # row k: the one-hot of category k
+_ONE_HOT.flags.writeable = False
+
+
 def object_features(boxes: np.ndarray, categories: np.ndarray) -> np.ndarray:
     """Feature rows (eq. object_feature) of normalised boxes ``(M, 4)`` and category indices
-    ``(M,)`` -> ``float32 (M, 15)``."""
-    onehots = np.eye(len(CATEGORIES), dtype=np.float32)[categories]  # (M, 9)
-    return np.concatenate([geometry(boxes), onehots], axis=1)
+    ``(M,)`` -> ``float32 (M, 15)``; the same values as :func:`geometry` and one-hots."""
+    rows = np.empty((len(categories), FEATURE_DIM), dtype=np.float32)
+    rows[:, :4] = boxes
+    np.subtract(rows[:, 2:4], rows[:, 0:2], out=rows[:, 4:6])  # width, height (float32)
+    rows[:, NUM_GEOMETRY:] = _ONE_HOT[categories]
+    return rows
 
 
 def anchor_features(anchors: Sequence[Anchor]) -> np.ndarray:

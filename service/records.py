@@ -7,7 +7,7 @@ its blocks (:mod:`service.graphs`). Blocks are read-only, so a record can be sha
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -43,14 +43,12 @@ class GraphFrame:
     nodes: np.ndarray
     edges: np.ndarray
     embedding: np.ndarray
+    nbytes: int = field(init=False, repr=False, compare=False)
+    """Bytes of the frame's blocks plus an estimate of its Python objects' headers."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "nodes", _frozen(self.nodes, NODE_DTYPE))
         object.__setattr__(self, "edges", _frozen(self.edges, EDGE_DTYPE))
         object.__setattr__(self, "embedding", _frozen(self.embedding, np.float32).reshape(-1))
-
-    @property
-    def nbytes(self) -> int:
-        """Bytes of the frame's blocks plus an estimate of its Python objects' headers."""
         blocks = self.nodes.nbytes + self.edges.nbytes + self.embedding.nbytes
-        return blocks + FRAME_OVERHEAD_BYTES
+        object.__setattr__(self, "nbytes", blocks + FRAME_OVERHEAD_BYTES)
