@@ -11,7 +11,7 @@ SUPPORTED_PYTHON := 3.11
 TORCH_INDEX ?=
 PIP := $(BIN)/python -m pip install --quiet $(if $(TORCH_INDEX),--extra-index-url $(TORCH_INDEX))
 
-.PHONY: serve test lint check-python install install-serve bench bench-model soak openapi docs lock clean
+.PHONY: serve test lint check-python install install-serve bench bench-scale bench-model soak openapi docs lock clean
 
 $(BIN)/python:
 	@$(PYTHON) -c 'import sys; v = "%d.%d" % sys.version_info[:2]; sys.exit(None if v == "$(SUPPORTED_PYTHON)" else "Python $(SUPPORTED_PYTHON) is required; $(PYTHON) is " + v)'
@@ -53,6 +53,12 @@ test: check-python lint
 # memory of 10,000 sessions, in one run; rewrites the figures in BENCHMARKS.md (about 5 minutes).
 bench: $(VENV)/.dev
 	$(BIN)/python -m curve_client.benchmark --out BENCHMARKS.md --json .bench.json
+
+# Two workers vs one over a real Redis (loopback, free port, stopped by PID; apt-get installs it if
+# missing): Redis's round trips, CPU and memory per frame and session, and the capacity model for
+# 10,000 vehicles at 10 frames/s; rewrites the scale section of BENCHMARKS.md (about 4 minutes).
+bench-scale: $(VENV)/.dev
+	$(BIN)/python -m curve_client.scaling_bench --out BENCHMARKS.md --json .bench-scale.json
 
 bench-model: $(VENV)/.dev
 	$(BIN)/curve bench model-latency

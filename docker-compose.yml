@@ -51,7 +51,7 @@ services:
 
   redis:
     image: redis:7.4-alpine
-    # AOF, fsynced every second: a Redis restart loses at most the last second of frames.
+    # AOF, fsynced at every write (appendfsync always): an acknowledged frame survives a restart.
     # noeviction: Redis never drops a session on its own (the service's byte budget and LRU
     # decide, and count, evictions); a full Redis answers errors, which the service turns into
     # 503 store-unavailable.

@@ -42,16 +42,27 @@ START, END = "<!-- bench:start -->", "<!-- bench:end -->"
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _free_port() -> int:
+def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
 
 
+def replace_section(current: str | None, section: str, start: str, end: str) -> str:
+    """``current`` with the text from ``start`` to ``end`` replaced by ``section`` (which holds
+    both markers); appended at the end when the markers are absent; everything else kept."""
+    if current is None:
+        return f"# Benchmarks\n\n{section}\n"
+    head, found, rest = current.partition(start)
+    if found and end in rest:
+        return head + section + rest.partition(end)[2]
+    return current.rstrip("\n") + "\n\n" + section + "\n"
+
+
 @contextmanager
 def server(kind: str, **env: str) -> Iterator[tuple[str, int]]:
     """Start ``kind`` (``echo``, ``naive`` or ``service``); yield its URL and PID."""
-    port = _free_port()
+    port = free_port()
     environ = {k: v for k, v in os.environ.items() if not k.startswith("CURVE_")}
     environ.update(CURVE_LOG_LEVEL="warning", **env)
     uvicorn = [sys.executable, "-m", "uvicorn", "--host", "127.0.0.1", "--port", str(port),
@@ -270,10 +281,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.json is not None:
         args.json.write_text(json.dumps(results, indent=1) + "\n")
     if args.out is not None:
-        current = args.out.read_text() if args.out.exists() else f"# Benchmarks\n\n{START}\n{END}\n"
-        head, _, rest = current.partition(START)
-        _, _, tail = rest.partition(END)
-        args.out.write_text(head + text + tail)
+        current = args.out.read_text() if args.out.exists() else None
+        args.out.write_text(replace_section(current, text, START, END))
     return 0
 
 

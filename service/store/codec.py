@@ -1,74 +1,80 @@
-"""How a store that keeps bytes or JSON writes sessions: columns of the records' blocks.
+"""How a store that keeps bytes writes a frame record: a fixed header, then its three blocks.
 
-``state_from_dict(state_to_dict(s))`` restores every value exactly (float32 and int columns
-go through Python floats and ints, which hold them without loss).
+A record is ``HEADER`` (format version, ``frame_index``, whether there is a timestamp, the
+timestamp, image width and height, node, edge and embedding counts), then the ``NODE_DTYPE``
+block, the ``EDGE_DTYPE`` block and the ``float32`` embedding as their raw bytes, little-endian.
+Decoding is ``np.frombuffer`` over the record (no copy, no per-value Python object), and
+``frame_from_bytes(frame_to_bytes(f))`` restores every value bit for bit (tested).
+
+Measured against the JSON columns this replaced (``python -m curve_client.scaling_bench``,
+BENCHMARKS.md): a 10-detection frame is about a third of the bytes, and reading a full window
+back costs a fraction of the CPU.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import math
+import struct
 
 import numpy as np
 
 from curve_core.graph import EDGE_DTYPE, NODE_DTYPE
 from service.records import GraphFrame
-from service.store.base import SessionState
+
+FORMAT_VERSION = 1
+# version, frame_index, has timestamp, timestamp, width, height, nodes, edges, embedding dims
+HEADER = struct.Struct("<BqBdiiiii")
+_NODES = NODE_DTYPE.newbyteorder("<")
+_EDGES = EDGE_DTYPE.newbyteorder("<")
+_EMBEDDING = np.dtype("<f4")
 
 
-def _columns(block: np.ndarray) -> dict[str, list[Any]]:
-    return {name: block[name].tolist() for name in block.dtype.names}
+class CodecError(ValueError):
+    """Bytes that are not a frame record of this format."""
 
 
-def _block(columns: dict[str, list[Any]], dtype: np.dtype) -> np.ndarray:
-    block = np.empty(len(columns[dtype.names[0]]), dtype=dtype)
-    for name in dtype.names:
-        block[name] = np.asarray(columns[name], dtype=dtype[name].base).reshape(block[name].shape)
-    return block
-
-
-def frame_to_dict(frame: GraphFrame) -> dict[str, Any]:
-    return {
-        "frame_index": frame.frame_index,
-        "timestamp": frame.timestamp,
-        "width": frame.width,
-        "height": frame.height,
-        "nodes": _columns(frame.nodes),
-        "edges": _columns(frame.edges),
-        "embedding": frame.embedding.tolist(),
-    }
-
-
-def frame_from_dict(data: dict[str, Any]) -> GraphFrame:
-    return GraphFrame(
-        frame_index=int(data["frame_index"]),
-        timestamp=data["timestamp"],
-        width=int(data["width"]),
-        height=int(data["height"]),
-        nodes=_block(data["nodes"], NODE_DTYPE),
-        edges=_block(data["edges"], EDGE_DTYPE),
-        embedding=np.asarray(data["embedding"], dtype=np.float32),
+def frame_to_bytes(frame: GraphFrame) -> bytes:
+    """One record: header, nodes, edges, embedding."""
+    timestamp = frame.timestamp
+    header = HEADER.pack(
+        FORMAT_VERSION,
+        frame.frame_index,
+        timestamp is not None,
+        math.nan if timestamp is None else timestamp,
+        frame.width,
+        frame.height,
+        len(frame.nodes),
+        len(frame.edges),
+        len(frame.embedding),
+    )
+    return b"".join(
+        (
+            header,
+            frame.nodes.astype(_NODES, copy=False).tobytes(),
+            frame.edges.astype(_EDGES, copy=False).tobytes(),
+            frame.embedding.astype(_EMBEDDING, copy=False).tobytes(),
+        )
     )
 
 
-def state_to_dict(state: SessionState) -> dict[str, Any]:
-    return {
-        "session_id": state.session_id,
-        "frames": [frame_to_dict(f) for f in state.frames],
-        "collision_probability": state.collision_probability,
-        "uncertainty": state.uncertainty,
-        "uncertain": state.uncertain,
-        "created_at": state.created_at,
-        "updated_at": state.updated_at,
-    }
-
-
-def state_from_dict(data: dict[str, Any]) -> SessionState:
-    return SessionState(
-        session_id=data["session_id"],
-        frames=tuple(frame_from_dict(f) for f in data["frames"]),
-        collision_probability=float(data["collision_probability"]),
-        uncertainty=float(data["uncertainty"]),
-        uncertain=bool(data["uncertain"]),
-        created_at=float(data["created_at"]),
-        updated_at=float(data["updated_at"]),
+def frame_from_bytes(raw: bytes) -> GraphFrame:
+    """The record ``raw`` (read-only views of it); raises :class:`CodecError` if it is not one."""
+    if len(raw) < HEADER.size:
+        raise CodecError(f"a frame record has at least {HEADER.size} bytes, got {len(raw)}")
+    version, index, has_time, timestamp, width, height, n, e, d = HEADER.unpack_from(raw)
+    sizes = (n * _NODES.itemsize, e * _EDGES.itemsize, d * _EMBEDDING.itemsize)
+    if version != FORMAT_VERSION or len(raw) != HEADER.size + sum(sizes):
+        raise CodecError(f"not a version-{FORMAT_VERSION} frame record ({len(raw)} bytes)")
+    offset = HEADER.size
+    nodes = np.frombuffer(raw, _NODES, n, offset)
+    edges = np.frombuffer(raw, _EDGES, e, offset + sizes[0])
+    embedding = np.frombuffer(raw, _EMBEDDING, d, offset + sizes[0] + sizes[1])
+    return GraphFrame(
+        frame_index=index,
+        timestamp=timestamp if has_time else None,
+        width=width,
+        height=height,
+        nodes=nodes.astype(NODE_DTYPE, copy=False),
+        edges=edges.astype(EDGE_DTYPE, copy=False),
+        embedding=embedding.astype(np.float32, copy=False),
     )

@@ -1,9 +1,10 @@
 """The Redis session store: sessions shared by every worker of every replica.
 
-Layout (every key starts with ``curve:{<checkpoint sha256>}:``, one hash tag, so a Redis Cluster
-keeps a deployment's keys, and the scripts that touch several of them, in one slot):
+Layout (every key starts with ``curve:{<checkpoint sha256>}:v<record format>:``
+(:func:`key_prefix`), one hash tag, so a Redis Cluster keeps a deployment's keys, and the scripts
+that touch several of them, in one slot):
 
-- ``f:<key>``: the session's frames, a list oldest first, one JSON record a frame
+- ``f:<key>``: the session's frames, a list oldest first, one binary record a frame
   (:mod:`service.store.codec`), trimmed to T by the append script (``RPUSH``/``LTRIM``);
 - ``m:<key>``: a hash of the latest prediction, ``created_at``, ``updated_at`` and ``last`` (the
   last accepted ``frame_index``);
@@ -71,7 +72,6 @@ frame then starts a new one).
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 import time
 from collections.abc import Awaitable, Callable
@@ -90,7 +90,7 @@ from service.errors import (
     TenantQuotaExceeded,
 )
 from service.store.base import EvictionHook, SessionState, SessionStore
-from service.store.codec import frame_from_dict, frame_to_dict
+from service.store.codec import FORMAT_VERSION, frame_from_bytes, frame_to_bytes
 from service.store.locks import SessionLocks
 
 log = logging.getLogger(__name__)
@@ -265,6 +265,12 @@ _APPEND_UNKNOWN = (
 )
 
 
+def key_prefix(namespace: str) -> str:
+    """Every key's start: the namespace (the checkpoint's sha256) as the one hash tag, then the
+    record format, so a replica of another format never reads these records."""
+    return f"curve:{{{namespace}}}:v{FORMAT_VERSION}:"
+
+
 def _text(value: bytes | str) -> str:
     return value.decode() if isinstance(value, bytes) else value
 
@@ -314,7 +320,7 @@ class RedisStore(SessionStore):
         self.max_sessions, self.min_idle_s, self.max_pending = max_sessions, min_idle_s, max_pending
         self.max_bytes, self.quota = max_bytes or 0, max_sessions_per_tenant or 0
         self.retry_after_s = retry_after_s
-        self.prefix = f"curve:{{{namespace}}}:"
+        self.prefix = key_prefix(namespace)
         self._on_evict = on_evict or (lambda reason: None)
         self._clock = clock or time.time
         self._locks = SessionLocks(max_pending, retry_after_s)
@@ -375,7 +381,7 @@ class RedisStore(SessionStore):
         n_meta = int(reply[1])
         flat = [_text(v) for v in reply[2 : 2 + n_meta]]
         meta = dict(zip(flat[::2], flat[1::2], strict=True))
-        frames = tuple(frame_from_dict(json.loads(raw)) for raw in reply[2 + n_meta :])
+        frames = tuple(frame_from_bytes(raw) for raw in reply[2 + n_meta :])
         return SessionState(
             session_id=session_id,
             frames=frames,
@@ -422,7 +428,7 @@ class RedisStore(SessionStore):
             int(state.uncertain),
             repr(state.created_at),
             repr(state.updated_at),
-            *(json.dumps(frame_to_dict(f)) for f in frames),
+            *(frame_to_bytes(f) for f in frames),
             detail=_APPEND_UNKNOWN,
         )
 

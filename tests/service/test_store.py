@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import asyncio
-import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,7 +13,7 @@ from curve_core.graph import EDGE_DTYPE, node_block
 from service.errors import SessionBusy, SessionCapacityExceeded
 from service.records import GraphFrame
 from service.store.base import SessionState
-from service.store.codec import state_from_dict, state_to_dict
+from service.store.codec import CodecError, frame_from_bytes, frame_to_bytes
 from service.store.memory import MemoryStore
 from tests.service.helpers import FakeClock
 
@@ -47,18 +47,21 @@ def state(session_id: str, frames: int, now: float = 0.0, capacity: int = 4) -> 
     return s
 
 
-def test_records_survive_a_json_round_trip_exactly() -> None:
-    original = state("a", 3)
-    restored = state_from_dict(json.loads(json.dumps(state_to_dict(original))))
-    assert restored.session_id == original.session_id
-    assert restored.last_frame_index == 2
-    for a, b in zip(restored.frames, original.frames, strict=True):
+def test_records_survive_the_byte_codec_exactly() -> None:
+    frames = [*state("a", 3).frames, replace(record(7), timestamp=None)]
+    for original in frames:
+        raw = frame_to_bytes(original)
+        restored = frame_from_bytes(raw)
         for name in ("nodes", "edges", "embedding"):
-            got, want = getattr(a, name), getattr(b, name)
+            got, want = getattr(restored, name), getattr(original, name)
             assert got.dtype == want.dtype and got.tobytes() == want.tobytes(), name
-        assert (a.frame_index, a.timestamp, a.width, a.height) == (
-            b.frame_index, b.timestamp, b.width, b.height
+        assert (restored.frame_index, restored.timestamp, restored.width, restored.height) == (
+            original.frame_index, original.timestamp, original.width, original.height
         )  # fmt: skip
+        assert restored.nbytes == original.nbytes
+        for broken in (raw[:-1], raw + b"x", bytes([9]) + raw[1:], b""):
+            with pytest.raises(CodecError):
+                frame_from_bytes(broken)
 
 
 def test_records_are_read_only() -> None:
