@@ -51,6 +51,10 @@ def _serve(args: argparse.Namespace) -> int:
     except ValidationError as exc:  # a clear message and status 2, not a traceback
         log.error("invalid settings: %s", "; ".join(_setting_errors(exc)))
         return 2
+    root = logging.getLogger()
+    if root.level != logging.DEBUG:  # `curve -v` wins; else CURVE_LOG_LEVEL is the service's too
+        level = settings.log_level.upper()
+        root.setLevel(logging.DEBUG if level == "TRACE" else level)
     log.info("serving %s on %s:%d", settings.checkpoint, settings.host, settings.port)
     # Limits, timeouts, the drain on SIGTERM and several workers: service/server.py.
     if settings.workers > 1:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import Field, ValidationInfo, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
@@ -226,7 +226,9 @@ class Settings(BaseSettings):
             raise ValueError("CURVE_SHUTDOWN_LAME_DUCK_S must be shorter than the grace")
         return value
 
-    log_level: str = Field("info", description="uvicorn and service log level")
+    log_level: Literal["critical", "error", "warning", "info", "debug", "trace"] = Field(
+        "info", description="uvicorn and service log level"
+    )
     access_log: bool = Field(
         False,
         description="uvicorn's per-request access log (off: `curve_http_request_duration_seconds` "
@@ -241,6 +243,11 @@ class Settings(BaseSettings):
         if isinstance(value, str):
             return tuple(k.strip() for k in value.split(",") if k.strip())
         return value
+
+    @field_validator("log_level", mode="before")
+    @classmethod
+    def _lower_level(cls, value: Any) -> Any:
+        return value.lower() if isinstance(value, str) else value
 
     @field_validator("session_store")
     @classmethod

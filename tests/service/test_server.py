@@ -7,7 +7,9 @@ from pathlib import Path
 
 import httpx
 import pytest
+from pydantic import ValidationError
 
+from service.settings import Settings
 from tests.live_server import free_port, live_server, start_server, stop
 from tests.service.helpers import WINDOW, frame_json, random_sequence
 
@@ -46,3 +48,9 @@ def test_a_bad_checkpoint_stops_the_server_at_startup(tmp_path: Path) -> None:
         assert b"checkpoint description not found" in process.stdout.read()  # type: ignore[union-attr]
     finally:
         stop(process)
+
+
+def test_the_log_level_is_one_of_uvicorns_in_any_case() -> None:
+    assert Settings(log_level="WARNING").log_level == "warning"
+    with pytest.raises(ValidationError, match="log_level"):
+        Settings(log_level="loud")
