@@ -502,7 +502,8 @@ def markdown(results: dict[str, Any], command: str) -> str:
         f"{mem['used_memory_growth_mb']} MB, **{mem['bytes_per_session'] / 1024:.1f} KB a "
         f"session**. `MEMORY USAGE` of one session: its frame list `f:` "
         f"{mem['frames_key_bytes']:,} B ({mem['list_length']} records of about "
-        f"{mem['record_bytes']:,} B of JSON), its hash `m:` {mem['meta_key_bytes']:,} B; the "
+        f"{mem['record_bytes']:,} B each, binary: service/store/codec.py), its hash `m:` "
+        f"{mem['meta_key_bytes']:,} B; the "
         f"shared `lru`, `bytes`, `ten` and `total` {mem['shared_bytes_per_session']} B a "
         "session.",
         "",
