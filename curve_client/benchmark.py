@@ -48,6 +48,18 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def publish(
+    text: str, results: dict[str, Any], out: Path | None, raw: Path | None, markers: tuple[str, str]
+) -> None:
+    """Print ``text``; write ``results`` to ``raw`` and ``text`` between ``markers`` of ``out``."""
+    sys.stdout.write(text + "\n")
+    if raw is not None:
+        raw.write_text(json.dumps(results, indent=1) + "\n")
+    if out is not None:
+        current = out.read_text() if out.exists() else None
+        out.write_text(replace_section(current, text, *markers))
+
+
 def replace_section(current: str | None, section: str, start: str, end: str) -> str:
     """``current`` with the text from ``start`` to ``end`` replaced by ``section`` (which holds
     both markers); appended at the end when the markers are absent; everything else kept."""
@@ -276,13 +288,7 @@ def main(argv: list[str] | None = None) -> int:
     sys.stderr.write(f"memory of {args.memory_sessions} sessions\n")
     results["memory"] = session_memory(args.memory_sessions)
     command = "make bench"
-    text = markdown(results, command)
-    sys.stdout.write(text + "\n")
-    if args.json is not None:
-        args.json.write_text(json.dumps(results, indent=1) + "\n")
-    if args.out is not None:
-        current = args.out.read_text() if args.out.exists() else None
-        args.out.write_text(replace_section(current, text, START, END))
+    publish(markdown(results, command), results, args.out, args.json, (START, END))
     return 0
 
 

@@ -47,7 +47,7 @@ import httpx
 import numpy as np
 import redis
 
-from curve_client.benchmark import ROOT, free_port, machine, replace_section, server
+from curve_client.benchmark import ROOT, free_port, machine, publish, server
 from curve_client.loadtest import LoadConfig, process_cpu_seconds, run
 from curve_core.checkpoint import read_checkpoint_json
 from curve_core.frame_json import synthetic_frame
@@ -637,13 +637,7 @@ def main(argv: list[str] | None = None) -> int:
     command = "python -m curve_client.scaling_bench" + (" --quick" if args.quick else "")
     if args.memory_sessions:
         command += f" --memory-sessions {args.memory_sessions}"
-    text = markdown(results, command)
-    sys.stdout.write(text + "\n")
-    if args.json is not None:
-        args.json.write_text(json.dumps(results, indent=1) + "\n")
-    if args.out is not None:
-        current = args.out.read_text() if args.out.exists() else None
-        args.out.write_text(replace_section(current, text, START, END))
+    publish(markdown(results, command), results, args.out, args.json, (START, END))
     return 0
 
 
