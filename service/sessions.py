@@ -108,22 +108,24 @@ async def post_frame(
             state = SessionState.new(session_id, store.now())
         try:
             result = await engine.infer([prepared.features], state.history(engine.window))
+            prediction_state = state.with_frame(
+                _graph_frame(prepared, result, 0),
+                engine.window,
+                probability=result.probability,
+                uncertainty=result.uncertainty,
+                uncertain=engine.is_uncertain(result.uncertainty),
+                now=store.now(),
+            )
+            # A started write is let finish: a network store may apply a put it was interrupted
+            # in, and the 503 of the deadline says the frame was not applied.
+            timeout.reschedule(None)
+            await store.put(prediction_state)
         except BaseException:
-            if reserved:  # the first frame failed: the admitted slot goes back
+            # The first frame failed: its admitted slot goes back (a put applied after all
+            # has taken the slot already, and the release then changes nothing).
+            if reserved:
                 await store.release(session_id)
             raise
-        prediction_state = state.with_frame(
-            _graph_frame(prepared, result, 0),
-            engine.window,
-            probability=result.probability,
-            uncertainty=result.uncertainty,
-            uncertain=engine.is_uncertain(result.uncertainty),
-            now=store.now(),
-        )
-        # A started write is let finish: a network store may apply a put it was interrupted in,
-        # and the 503 of the deadline says the frame was not applied.
-        timeout.reschedule(None)
-        await store.put(prediction_state)
     return WindowPrediction(
         frames=prediction_state.frames,
         collision_probability=result.probability,

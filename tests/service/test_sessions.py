@@ -9,6 +9,7 @@ from fastapi.testclient import TestClient
 
 from curve_core.batching import frames_to_tensors
 from curve_core.checkpoint import load_checkpoint
+from service.errors import StoreUnavailable
 from tests.service.helpers import WINDOW, domain_windows, frame_json, model_outputs, random_sequence
 
 URL = "/v1/sessions/{}/frames"
@@ -197,3 +198,20 @@ def test_the_shipped_checkpoint_is_the_default_and_serves() -> None:
         frames = [frame_json(f) for f in random_sequence(9, 2)]
         response = client.post("/v1/predict", json={"frames": frames})
         assert response.status_code == 200, response.text
+
+
+def test_a_first_frame_whose_write_fails_gives_its_slot_back(make_client) -> None:
+    client = make_client(max_sessions=1)
+    store = client.app.state.store
+    put = store.put
+
+    async def failing_put(state) -> None:
+        raise StoreUnavailable("the store failed", retry_after_s=1)
+
+    store.put = failing_put
+    frame = frame_json(random_sequence(0, 1)[0])
+    assert client.post("/v1/sessions/a/frames", json=frame).status_code == 503
+    store.put = put
+    # Had the failed session kept its admission, the one slot would still be taken (429).
+    assert client.post("/v1/sessions/b/frames", json=frame).status_code == 200
+    assert client.get("/v1/sessions/a").status_code == 404
