@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import asyncio
+import threading
+import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import torch
+from fastapi import FastAPI
 
 from curve_core.batching import sequences_to_tensors
 from curve_core.features import Detection, Frame, frame_features
@@ -87,3 +92,28 @@ class FakeClock:
 def frame_json(frame: Frame, **changes: Any) -> dict[str, Any]:
     """The API body of ``frame``, with top-level fields replaced by ``changes``."""
     return {**frame_to_json(frame), **changes}
+
+
+class Gate:
+    """Holds the inference thread inside ``compute`` until opened; counts every job run."""
+
+    def __init__(self, app: FastAPI) -> None:
+        self.entered, self.opened, self.jobs = threading.Event(), threading.Event(), 0
+        worker = app.state.engine.worker
+        compute = worker.compute
+
+        def gated(jobs: Any) -> Any:
+            self.jobs += len(jobs)
+            self.entered.set()
+            self.opened.wait(10)
+            return compute(jobs)
+
+        worker.compute = gated
+
+
+async def until(condition: Callable[[], bool], timeout_s: float = 5.0) -> None:
+    """Wait (polling the event loop) until ``condition()`` holds; fail after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, "condition not reached"
+        await asyncio.sleep(0.001)

@@ -4,9 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import threading
-import time
-from collections.abc import Callable
 from typing import Any
 
 import pytest
@@ -15,7 +12,7 @@ from prometheus_client.parser import text_string_to_metric_families
 
 from service.auth import DEFAULT_TENANT
 from service.main import create_app
-from tests.service.helpers import frame_json, random_sequence
+from tests.service.helpers import Gate, frame_json, random_sequence, until
 from tests.service.test_limits import running
 
 FRAMES = [frame_json(f) for f in random_sequence(5, 4)]
@@ -24,30 +21,6 @@ FRAMES = [frame_json(f) for f in random_sequence(5, 4)]
 @pytest.fixture
 def anyio_backend() -> str:
     return "asyncio"
-
-
-class Gate:
-    """Holds the inference thread inside ``compute`` until opened; records every job run."""
-
-    def __init__(self, app: FastAPI) -> None:
-        self.entered, self.opened, self.jobs = threading.Event(), threading.Event(), 0
-        worker = app.state.engine.worker
-        compute = worker.compute
-
-        def gated(jobs: Any) -> Any:
-            self.jobs += len(jobs)
-            self.entered.set()
-            self.opened.wait(10)
-            return compute(jobs)
-
-        worker.compute = gated
-
-
-async def until(condition: Callable[[], bool], timeout_s: float = 5.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        assert time.monotonic() < deadline, "condition not reached"
-        await asyncio.sleep(0.001)
 
 
 async def post_then_disconnect(

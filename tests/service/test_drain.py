@@ -5,21 +5,19 @@ from __future__ import annotations
 import asyncio
 import os
 import signal
-import threading
 import time
 from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
-from fastapi import FastAPI
 from fastapi.testclient import TestClient
 from prometheus_client.parser import text_string_to_metric_families
 
 from service.drain import Drain
 from service.main import create_app
 from tests.live_server import free_port, start_server, stop, wait_ready
-from tests.service.helpers import WINDOW, frame_json, random_sequence
+from tests.service.helpers import WINDOW, Gate, frame_json, random_sequence
 from tests.service.test_limits import running
 
 FRAMES = [frame_json(f) for f in random_sequence(3, WINDOW)]
@@ -64,20 +62,6 @@ def test_a_draining_server_is_not_ready_and_starts_no_session_but_serves_the_res
     assert client.post("/v1/sessions/old/frames", json=FRAMES[1]).status_code == 200
     assert client.post("/v1/predict", json={"frames": FRAMES[:2]}).status_code == 200
     assert rejected(client.get("/metrics").text, "shutting_down") == 1
-
-
-class Gate:
-    def __init__(self, app: FastAPI) -> None:
-        self.entered, self.opened = threading.Event(), threading.Event()
-        worker = app.state.engine.worker
-        compute = worker.compute
-
-        def gated(jobs: Any) -> Any:
-            self.entered.set()
-            self.opened.wait(10)
-            return compute(jobs)
-
-        worker.compute = gated
 
 
 @pytest.mark.anyio

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import asyncio
-import threading
 import time
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
 
@@ -18,7 +17,7 @@ from prometheus_client.parser import text_string_to_metric_families
 from service.auth import DEFAULT_TENANT
 from service.main import create_app
 from service.settings import Settings
-from tests.service.helpers import WINDOW, FakeClock, frame_json, random_sequence
+from tests.service.helpers import WINDOW, FakeClock, Gate, frame_json, random_sequence, until
 
 FRAMES = [frame_json(f) for f in random_sequence(11, 8)]
 
@@ -172,29 +171,6 @@ def slow_compute(app: FastAPI, delay_s: float) -> None:
         return compute(jobs)
 
     worker.compute = slow
-
-
-class Gate:
-    """Blocks the inference thread inside ``compute`` until opened."""
-
-    def __init__(self, app: FastAPI) -> None:
-        self.entered, self.opened = threading.Event(), threading.Event()
-        worker = app.state.engine.worker
-        compute = worker.compute
-
-        def gated(jobs: Any) -> Any:
-            self.entered.set()
-            self.opened.wait(10)
-            return compute(jobs)
-
-        worker.compute = gated
-
-
-async def until(condition: Callable[[], bool], timeout_s: float = 5.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        assert time.monotonic() < deadline, "condition not reached"
-        await asyncio.sleep(0.001)
 
 
 # --------------------------------------------------------------------------- overload
