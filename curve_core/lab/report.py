@@ -137,18 +137,23 @@ def logit_cell(stat: dict[str, float]) -> str:
 CUE_COLUMNS = ("cue_independent", "cue_always", "cue_never")
 
 
+def _diagnosed(
+    summary: dict[str, VariantSummary], variants: Sequence[str]
+) -> list[tuple[str, dict[str, Any]]]:
+    """``(name, diagnostics)`` of the variants that ``curve diagnose`` measured, in order."""
+    return [
+        (n, summary[n].diagnostics) for n in variants if n in summary and summary[n].diagnostics
+    ]
+
+
 def cue_table(summary: dict[str, VariantSummary], variants: Sequence[str]) -> str:
     """AUC on the cue counterfactuals and the cue logit effect (always minus never)."""
-    rows = []
-    for name in variants:
-        d = summary[name].diagnostics if name in summary else {}
-        if not d:
-            continue
-        rows.append(
-            [name]
-            + [cell(d[f"cue.{k}.auc"], "auc") for k in CUE_COLUMNS]
-            + [logit_cell(d["cue_logit_effect"])]
-        )
+    rows = [
+        [name]
+        + [cell(d[f"cue.{k}.auc"], "auc") for k in CUE_COLUMNS]
+        + [logit_cell(d["cue_logit_effect"])]
+        for name, d in _diagnosed(summary, variants)
+    ]
     header = ["Method", "AUC cue 0.5/0.5", "AUC cue 1/1", "AUC cue 0/0", "cue logit effect"]
     return table(header, rows)
 
@@ -158,15 +163,11 @@ SHIFT_COLUMNS = ("camera", "weather", "cue_removed", "shifted_source_conflicts",
 
 def shift_table(summary: dict[str, VariantSummary], variants: Sequence[str]) -> str:
     """AUC on the source test split, on each part of the shift alone, and on shifted."""
-    rows = []
-    for name in variants:
-        d = summary[name].diagnostics if name in summary else {}
-        if not d:
-            continue
-        rows.append(
-            [name, cell(summary[name].test["auc"], "auc")]
-            + [cell(d[f"shift.{k}.auc"], "auc") for k in SHIFT_COLUMNS]
-        )
+    rows = [
+        [name, cell(summary[name].test["auc"], "auc")]
+        + [cell(d[f"shift.{k}.auc"], "auc") for k in SHIFT_COLUMNS]
+        for name, d in _diagnosed(summary, variants)
+    ]
     header = [
         "Method",
         "source test",

@@ -78,6 +78,17 @@ class SessionState:
 
 EvictionHook = Callable[[str], None]  # called with the reason: "ttl" or "capacity"
 
+
+def check_limits(
+    ttl_s: float, max_sessions: int, max_pending: int, max_sessions_per_tenant: int | None
+) -> None:
+    """The constructor checks every store shares (raises ``ValueError``)."""
+    if ttl_s <= 0 or max_sessions < 1 or max_pending < 1:
+        raise ValueError("ttl_s must be > 0, max_sessions and max_pending >= 1")
+    if max_sessions_per_tenant is not None and max_sessions_per_tenant < 1:
+        raise ValueError("max_sessions_per_tenant must be >= 1 (None: no quota)")
+
+
 # A store key is ``<tenant>/<session_id>`` (:class:`TenantStore`); ``/`` is in neither alphabet.
 TENANT_SEPARATOR = "/"
 

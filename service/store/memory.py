@@ -10,7 +10,7 @@ from collections.abc import Callable
 from contextlib import AbstractAsyncContextManager
 
 from service.errors import SessionCapacityExceeded, TenantQuotaExceeded
-from service.store.base import EvictionHook, SessionState, SessionStore, tenant_of
+from service.store.base import EvictionHook, SessionState, SessionStore, check_limits, tenant_of
 from service.store.locks import SessionLocks
 
 log = logging.getLogger(__name__)
@@ -48,10 +48,7 @@ class MemoryStore(SessionStore):
         on_evict: EvictionHook | None = None,
         clock: Callable[[], float] | None = None,
     ) -> None:
-        if ttl_s <= 0 or max_sessions < 1 or max_pending < 1:
-            raise ValueError("ttl_s must be > 0, max_sessions and max_pending >= 1")
-        if max_sessions_per_tenant is not None and max_sessions_per_tenant < 1:
-            raise ValueError("max_sessions_per_tenant must be >= 1 (None: no quota)")
+        check_limits(ttl_s, max_sessions, max_pending, max_sessions_per_tenant)
         self.ttl_s, self.max_sessions, self.min_idle_s = ttl_s, max_sessions, min_idle_s
         self.max_pending, self.retry_after_s = max_pending, retry_after_s
         self.max_bytes, self.max_sessions_per_tenant = max_bytes, max_sessions_per_tenant

@@ -89,7 +89,7 @@ from service.errors import (
     StoreUnavailable,
     TenantQuotaExceeded,
 )
-from service.store.base import EvictionHook, SessionState, SessionStore
+from service.store.base import EvictionHook, SessionState, SessionStore, check_limits
 from service.store.codec import FORMAT_VERSION, frame_from_bytes, frame_to_bytes
 from service.store.locks import SessionLocks
 
@@ -312,10 +312,9 @@ class RedisStore(SessionStore):
         clock: Callable[[], float] | None = None,
         socket_timeout_s: float = 2.0,
     ) -> None:
-        if ttl_s <= 0 or max_sessions < 1 or max_pending < 1 or window < 1:
-            raise ValueError("ttl_s must be > 0, window, max_sessions and max_pending >= 1")
-        if max_sessions_per_tenant is not None and max_sessions_per_tenant < 1:
-            raise ValueError("max_sessions_per_tenant must be >= 1 (None: no quota)")
+        check_limits(ttl_s, max_sessions, max_pending, max_sessions_per_tenant)
+        if window < 1:
+            raise ValueError("window must be >= 1")
         self.url, self.window, self.ttl_s = url, window, ttl_s
         self.max_sessions, self.min_idle_s, self.max_pending = max_sessions, min_idle_s, max_pending
         self.max_bytes, self.quota = max_bytes or 0, max_sessions_per_tenant or 0
