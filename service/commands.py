@@ -33,6 +33,7 @@ def _serve(args: argparse.Namespace) -> int:
     try:
         from pydantic import ValidationError
 
+        from service.auth import AccessPolicy, KeyConfigError
         from service.main import create_app
         from service.server import serve, serve_workers
         from service.settings import Settings
@@ -50,6 +51,11 @@ def _serve(args: argparse.Namespace) -> int:
         settings = Settings(**overrides)  # the rest (and defaults for these) from CURVE_* variables
     except ValidationError as exc:  # a clear message and status 2, not a traceback
         log.error("invalid settings: %s", "; ".join(_setting_errors(exc)))
+        return 2
+    try:
+        AccessPolicy.from_settings(settings)  # the keys, checked before any worker starts
+    except KeyConfigError as exc:
+        log.error("invalid API keys: %s", exc)
         return 2
     root = logging.getLogger()
     if root.level != logging.DEBUG:  # `curve -v` wins; else CURVE_LOG_LEVEL is the service's too

@@ -54,3 +54,10 @@ def test_the_log_level_is_one_of_uvicorns_in_any_case() -> None:
     assert Settings(log_level="WARNING").log_level == "warning"
     with pytest.raises(ValidationError, match="log_level"):
         Settings(log_level="loud")
+
+
+def test_an_unreadable_key_file_stops_start_up_with_status_2(checkpoint_path, tmp_path) -> None:
+    process = start_server(checkpoint_path, free_port(), CURVE_API_KEY_FILE=str(tmp_path / "none"))
+    output = process.communicate(timeout=60)[0].decode()
+    assert process.returncode == 2, output
+    assert "CURVE_API_KEY_FILE" in output and "Traceback" not in output
