@@ -28,7 +28,11 @@ from curve_core.lab.diagnostics import DiagnosticSets, build_diagnostic_sets, di
 from curve_core.lab.experiments import ProtocolSizes
 from curve_core.model.curve import CurveModel
 
-SHIPPED_SIZES = ProtocolSizes(source=1500, shifted=600, windows_per_episode=4)
+# Each protocol's sizes as `scripts/retrain-v2.sh` trains it (paper: the defaults).
+PROTOCOL_SIZES = {
+    "windows": ProtocolSizes(source=1500, shifted=600, windows_per_episode=4),
+    "paper": ProtocolSizes(),
+}
 MaskRule = Callable[[Tensor, Tensor, Tensor], Tensor]  # (x, weight, node_mask) -> readout mask
 
 
@@ -82,9 +86,15 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoints", nargs="+", help="checkpoint stems or .json files")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument(
+        "--protocol",
+        choices=sorted(PROTOCOL_SIZES),
+        default="windows",
+        help="whose test episodes the diagnostic sets are built from (the models' protocol)",
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    sets = build_diagnostic_sets("windows", CurveConfig(), SHIPPED_SIZES)
+    sets = build_diagnostic_sets(args.protocol, CurveConfig(), PROTOCOL_SIZES[args.protocol])
     print("| checkpoint | readout | cue logit effect | AUC cue 0.5/0.5 | AUC shifted |")
     print("|---|---|---|---|---|")
     for path in args.checkpoints:
