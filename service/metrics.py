@@ -131,5 +131,6 @@ class ServiceMetrics:
             "tenant_quota",
             "shutting_down",
             "store_unavailable",
+            "concurrency_limit",
         ):
             self.rejected.labels(reason=reason)

@@ -56,7 +56,8 @@ import signal
 import socket
 import threading
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from http import HTTPStatus
 from multiprocessing.connection import wait
 from types import FrameType
@@ -97,10 +98,16 @@ class ConnectionLimits:
     read_timeout_s: float = 10.0
     max_header_bytes: int = 16_384
     retry_after_s: int = 1
+    # Called with the reason of a refusal the app never sees (the concurrency limit's 503), so
+    # ``curve_requests_rejected_total`` counts it like the app's own.
+    on_reject: Callable[[str], None] = lambda reason: None
 
     @classmethod
-    def from_settings(cls, settings: Settings) -> ConnectionLimits:
-        return cls(settings.read_timeout_s, settings.max_header_bytes, settings.retry_after_s)
+    def from_settings(
+        cls, settings: Settings, on_reject: Callable[[str], None] | None = None
+    ) -> ConnectionLimits:
+        limits = cls(settings.read_timeout_s, settings.max_header_bytes, settings.retry_after_s)
+        return limits if on_reject is None else replace(limits, on_reject=on_reject)
 
 
 def _headers_too_large(limits: ConnectionLimits, path: str) -> JSONResponse:
@@ -115,6 +122,7 @@ def _headers_too_large(limits: ConnectionLimits, path: str) -> JSONResponse:
 
 def _concurrency_limited(limits: ConnectionLimits) -> ASGIApp:
     async def app(scope: Scope, receive: Receive, send: Send) -> None:
+        limits.on_reject("concurrency_limit")
         response = problem_response(
             CONCURRENCY_LIMIT,
             "too many connections or requests in flight (CURVE_LIMIT_CONCURRENCY); retry",
@@ -256,6 +264,13 @@ class DrainingServer(uvicorn.Server):
         await super().shutdown(sockets)
 
 
+def _rejection_counter(app: FastAPI) -> Callable[[str], None] | None:
+    metrics = getattr(app.state, "metrics", None)
+    if metrics is None:  # an app without the service's metrics (the benchmarks' echo app)
+        return None
+    return lambda reason: metrics.rejected.labels(reason=reason).inc()
+
+
 def uvicorn_config(app: FastAPI, settings: Settings) -> uvicorn.Config:
     """uvicorn's configuration from the settings: limits, timeouts, lame duck and backstop."""
     return uvicorn.Config(
@@ -264,7 +279,7 @@ def uvicorn_config(app: FastAPI, settings: Settings) -> uvicorn.Config:
         port=settings.port,
         log_level=settings.log_level,
         access_log=settings.access_log,
-        http=protocol_class(ConnectionLimits.from_settings(settings)),
+        http=protocol_class(ConnectionLimits.from_settings(settings, _rejection_counter(app))),
         timeout_keep_alive=settings.keep_alive_s,
         limit_concurrency=settings.limit_concurrency or None,
         timeout_lame_duck=settings.shutdown_lame_duck_s,

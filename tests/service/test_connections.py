@@ -234,3 +234,7 @@ def test_over_the_concurrency_limit_a_request_gets_a_problem_but_liveness_answer
     with connect(port) as sock:
         sock.sendall(get("/v1/sessions/busy"))
         assert read_response(sock)[0] == 404  # the refused frame created nothing
+    with connect(port) as sock:  # counted, though the app never saw it
+        sock.sendall(get("/metrics"))
+        metrics = read_response(sock)[2].decode()
+    assert 'curve_requests_rejected_total{reason="concurrency_limit"} 1.0' in metrics
