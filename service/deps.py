@@ -145,9 +145,10 @@ def _body_errors(exc: ValidationError) -> list[dict[str, Any]]:
 async def frame_body(request: Request) -> FrameIn:
     """The posted frame, parsed and validated in one pass of pydantic-core's JSON parser.
 
-    FastAPI's own body parameter decodes the JSON into Python objects, then validates those
-    (measured: the largest share of the route's own work). The detection cap
-    (``CURVE_MAX_DETECTIONS``) is checked before any detection is validated.
+    FastAPI's own body parameter decodes the JSON into Python objects, then validates those; the
+    profile's share of the two together was small (BENCHMARKS.md), so this is one pass, not a
+    fast path. The detection cap (``CURVE_MAX_DETECTIONS``) is checked before any detection is
+    validated.
     """
     engine = _engine(request)
     body = await request.body()
