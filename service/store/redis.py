@@ -90,7 +90,7 @@ from service.errors import (
     TenantQuotaExceeded,
 )
 from service.store.base import EvictionHook, SessionState, SessionStore, check_limits
-from service.store.codec import FORMAT_VERSION, frame_from_bytes, frame_to_bytes
+from service.store.codec import FORMAT_VERSION, CodecError, frame_from_bytes, frame_to_bytes
 from service.store.locks import SessionLocks
 
 log = logging.getLogger(__name__)
@@ -380,7 +380,14 @@ class RedisStore(SessionStore):
         n_meta = int(reply[1])
         flat = [_text(v) for v in reply[2 : 2 + n_meta]]
         meta = dict(zip(flat[::2], flat[1::2], strict=True))
-        frames = tuple(frame_from_bytes(raw) for raw in reply[2 + n_meta :])
+        try:
+            frames = tuple(frame_from_bytes(raw) for raw in reply[2 + n_meta :])
+        except CodecError as exc:  # written by something else: refused, never a 500
+            log.error("session %r holds a record this store cannot read: %s", session_id, exc)
+            raise StoreUnavailable(
+                "the session's stored frames cannot be read; delete the session to start it again",
+                retry_after_s=self.retry_after_s,
+            ) from None
         return SessionState(
             session_id=session_id,
             frames=frames,

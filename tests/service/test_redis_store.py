@@ -259,6 +259,19 @@ async def test_another_checkpoint_never_reads_the_cached_embeddings(server: Redi
         assert_same(kept, written)
 
 
+@pytest.mark.anyio
+async def test_a_record_the_store_cannot_read_is_refused_and_can_be_deleted(
+    server: RedisServer,
+) -> None:
+    async with open_store(server.url) as store:
+        await post(store, "s", 0)
+        server.admin().rpush(store.prefix + "f:s", b"not a frame record")
+        with pytest.raises(StoreUnavailable, match="cannot be read"):
+            await store.get("s")
+        assert await store.delete("s")
+        assert (await post(store, "s", 0)).last_frame_index == 0
+
+
 # ---------------------------------------------------------------------- round trips
 @pytest.mark.anyio
 async def test_a_frame_of_a_live_session_costs_two_round_trips(server: RedisServer) -> None:
