@@ -1,6 +1,6 @@
 """``curve replay``: post a generated sequence or a DoTA clip to a running server, frame by frame.
 
-Frames come from :mod:`curve_core.lab.sim` (``--preset``), :mod:`curve_core.lab.dota`
+Frames come from :mod:`curve_lab.sim` (``--preset``), :mod:`curve_lab.dota`
 (``--dota``) or a JSON file of API frame objects (``--frames``). Each answer becomes one line
 of output: frame index, collision probability, uncertainty, the ``uncertain`` flag, the
 number of kept edges, the window's fill and the request's round trip; a summary line ends it.
@@ -97,7 +97,7 @@ def replay(
 
 def sim_frames(preset: str, seed: int, index: int) -> tuple[list[Frame], str]:
     """Sequence ``index`` of the generator's ``preset`` at ``seed``, and a description."""
-    from curve_core.lab.sim import generate_sequences, get_preset
+    from curve_lab.sim import generate_sequences, get_preset
 
     sequences = generate_sequences(get_preset(preset, seed=seed, num_sequences=index + 1))
     sequence = sequences[index]
@@ -105,8 +105,8 @@ def sim_frames(preset: str, seed: int, index: int) -> tuple[list[Frame], str]:
 
 
 def dota_frames(name: str) -> tuple[list[Frame], str]:
-    """The DoTA clip called ``name`` (see ``curve_core.lab.dota.load_clips``)."""
-    from curve_core.lab.dota import load_clips
+    """The DoTA clip called ``name`` (see ``curve_lab.dota.load_clips``)."""
+    from curve_lab.dota import load_clips
 
     clips = load_clips()
     for clip in clips:

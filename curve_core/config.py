@@ -6,6 +6,7 @@ The same dataclass is what a checkpoint's JSON holds (``CurveConfig.to_dict`` /
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Literal
 
@@ -20,7 +21,7 @@ TauSelection = Literal["fixed", "validation"]
 GateInput = Literal["log_sigma", "sigma"]
 NodeVariance = Literal["unit", "learned"]
 Readout = Literal["all", "senders"]
-CONFIG_VERSION = 2
+CONFIG_VERSION = 3
 
 # What every field added in config version 2 meant in version 1 (curve-v1). A checkpoint whose
 # JSON has no ``config_version`` is version 1, and ``from_dict`` fills its missing fields from
@@ -41,7 +42,11 @@ LEGACY_V1: dict[str, Any] = {
     "logvar_bias_init": 0.0,
     "kl_free_bits": 0.0,
     "readout": "all",
+    "shift_density": False,
 }
+# What the fields added in config version 3 meant in version 2 (curve-v2): no shift density
+# (the post-hoc calibration's defaults are the identity, which is what version 2 returned).
+LEGACY_V2: dict[str, Any] = {"shift_density": False}
 
 
 @dataclass
@@ -55,8 +60,8 @@ class CurveConfig:
     RGCN, the pooling and the temporal head.
     """
 
-    # 2: the defaults below; 1: curve-v1's behaviour (see LEGACY_V1). Informational: the
-    # behaviour is set by the fields themselves, this records which set of defaults they came from.
+    # 3: the defaults below; 2: curve-v2's (LEGACY_V2); 1: curve-v1's (LEGACY_V1). Informational:
+    # the behaviour is set by the fields themselves, this records which defaults they came from.
     config_version: int = CONFIG_VERSION
 
     # --- variant ---------------------------------------------------------------------------
@@ -144,6 +149,15 @@ class CurveConfig:
     # (LossTerms.kl) is always the plain one.
     kl_free_bits: float = 0.0
 
+    # --- post-hoc outputs, fitted after training (docs/model.md, "Version 3") ------------------
+    # p = sigmoid(calibration_scale * z + calibration_bias), z the collision logit: Platt
+    # scaling fitted on the validation split. 1 and 0 leave the trained softmax probability.
+    calibration_scale: float = 1.0
+    calibration_bias: float = 0.0
+    # The shift score: a class-conditional Gaussian over the frame embeddings, fitted on the
+    # training split (curve_core/model/density.py); its buffers travel with the weights.
+    shift_density: bool = True
+
     def __post_init__(self) -> None:
         self.anchors = tuple(
             a if isinstance(a, Anchor) else Anchor(a["name"], a["category"], tuple(a["box"]))
@@ -179,10 +193,14 @@ class CurveConfig:
             raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
         if self.feature_dim != FEATURE_DIM:
             raise ValueError(f"feature_dim must be {FEATURE_DIM}, got {self.feature_dim}")
-        if self.config_version not in (1, CONFIG_VERSION):
+        if self.config_version not in range(1, CONFIG_VERSION + 1):
             raise ValueError(
-                f"config_version must be 1 or {CONFIG_VERSION}, got {self.config_version}"
+                f"config_version must be 1 to {CONFIG_VERSION}, got {self.config_version}"
             )
+        if not (math.isfinite(self.calibration_scale) and self.calibration_scale > 0):
+            raise ValueError(f"calibration_scale must be > 0, got {self.calibration_scale}")
+        if not math.isfinite(self.calibration_bias):
+            raise ValueError(f"calibration_bias must be finite, got {self.calibration_bias}")
         choices = {
             "topk_group": ("target", "source"),
             "edge_weight": ("score_scaled", "normalised"),
@@ -226,8 +244,8 @@ class CurveConfig:
     def from_dict(cls, data: dict[str, Any]) -> CurveConfig:
         """Rebuild a config from JSON; a dict without ``config_version`` is a version-1 one.
 
-        Version 1 dicts (curve-v1's checkpoint) lack the fields added since; they get their
-        version-1 meaning from :data:`LEGACY_V1`, not today's defaults.
+        Older dicts lack the fields added since; they get the meaning those fields had in their
+        version (:data:`LEGACY_V1`, :data:`LEGACY_V2`), not today's defaults.
         """
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
@@ -235,6 +253,8 @@ class CurveConfig:
             raise ValueError(f"unknown CurveConfig fields: {unknown}")
         if "config_version" not in data:
             data = {**LEGACY_V1, **data}
+        elif data["config_version"] == 2:
+            data = {**LEGACY_V2, **data}
         return cls(**data)
 
     @classmethod

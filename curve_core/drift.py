@@ -219,7 +219,7 @@ class DriftRule:
     ``ks_threshold`` the smallest shifts worth an alarm.
 
     Why these defaults (``service/settings.py`` holds the service's), measured with
-    ``python -m curve_core.lab.reference_calibration --checkpoint CKPT``: the reference replayed
+    ``python -m curve_lab.reference_calibration --checkpoint CKPT``: the reference replayed
     from 600 validation episodes as sessions of 10 frames (measured ``frames_per_sample``, the
     larger of the CDF's and the mean's design effect: 9.2 on curve-v1, 9.0 on curve-v2), 20
     ``source`` seeds of 100 replayed sessions (1,000 predictions) each, 10 ``shifted`` seeds,
@@ -281,7 +281,7 @@ class DriftRule:
         cls, reference_summary: dict[str, Any], frames_per_sample: float | None = None, **rule: Any
     ) -> DriftRule:
         """The rule with ``frames_per_sample`` if given, else the reference's measured one
-        (``reference_summary["frames_per_sample"]``, :mod:`curve_core.lab.reference`), else the
+        (``reference_summary["frames_per_sample"]``, :mod:`curve_lab.reference`), else the
         default; ``rule`` sets the other fields."""
         if frames_per_sample is None:
             frames_per_sample = reference_summary.get("frames_per_sample")

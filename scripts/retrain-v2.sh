@@ -10,7 +10,8 @@ jobs=${2:-2}
 curve=.venv/bin/curve
 if [ "$protocol" = windows ]; then
     epochs=30
-    common=(--protocol windows --threads 1 --source 1500 --shifted 600 --windows-per-episode 4
+    common=(--protocol windows --threads 1 --no-clutter-augment --source 1500 --shifted 600
+            --windows-per-episode 4
             --epochs "$epochs" --patience "$epochs")
     # CURVE seed 0 is the shipped checkpoint (trained by `curve train`, same data and budget).
     order="curve:0 dense_gcn:0 curve:1 dense_gcn:1 no_intervention:0 no_uncertainty:0 curve:2
@@ -19,7 +20,8 @@ if [ "$protocol" = windows ]; then
            rule_based:0 rule_based:1 rule_based:2"
 else
     epochs=40
-    common=(--protocol paper --threads 1 --epochs "$epochs" --patience "$epochs")
+    common=(--protocol paper --threads 1 --no-clutter-augment --epochs "$epochs"
+            --patience "$epochs")
     order="curve:0 dense_gcn:0 curve:1 dense_gcn:1 no_intervention:0 no_uncertainty:0 curve:2
            dense_gcn:2 no_intervention:1 no_uncertainty:1 no_intervention:2 no_uncertainty:2"
 fi

@@ -17,6 +17,7 @@ COMMANDS = {
     "serve", "train", "evaluate", "report", "diagnose", "plot", "replay", "loadtest", "sim",
     "bench", "openapi", "reference",
 }  # fmt: skip
+LAB_COMMANDS = {"train", "evaluate", "report", "diagnose", "plot", "sim", "bench", "reference"}
 
 
 def _python(code: str) -> str:
@@ -47,23 +48,30 @@ def test_creating_the_app_imports_no_lab_code() -> None:
         "from service.main import create_app\n"
         "from service.settings import Settings\n"
         "create_app(Settings())\n"
-        "bad = ('sklearn', 'matplotlib', 'curve_core.lab')\n"
+        "bad = ('sklearn', 'matplotlib', 'curve_lab')\n"
         "print(sorted(m for m in sys.modules if m.startswith(bad)))\n"
     )
     assert out.strip() == "[]"
 
 
-def test_the_core_contract_covers_every_core_module() -> None:
-    contracts = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
-    core = next(c for c in contracts["contracts"] if "curve_core.lab" in c["forbidden_modules"])
-    listed = set(core["source_modules"])
-    package = ROOT / "curve_core"
-    modules = {
-        "curve_core." + (p.stem if p.is_file() else p.name)
-        for p in package.iterdir()
-        if (p.suffix == ".py" and p.stem != "__init__") or (p / "__init__.py").exists()
-    }
-    assert modules - {"curve_core.lab"} == listed
+def test_every_top_level_package_has_a_layer_contract() -> None:
+    linter = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
+    packages = {p.parent.name for p in ROOT.glob("*/__init__.py")} - {"tests"}
+    assert set(linter["root_packages"]) == packages
+    sources = {m for c in linter["contracts"] for m in c["source_modules"]}
+    assert sources == packages
+
+
+def test_a_command_whose_package_is_not_installed_is_left_out() -> None:
+    # The serve image ships no curve_lab: its `curve --help` lists only what it can run.
+    out = _python(
+        "import sys\n"
+        "sys.modules['curve_lab'] = None  # as if the package were not installed\n"
+        "from curve_core.cli import discover\n"
+        "print(sorted(c.name for c in discover()))\n"
+    )
+    names = set(eval(out))
+    assert names == COMMANDS - LAB_COMMANDS
 
 
 def test_every_subcommand_is_registered_once() -> None:

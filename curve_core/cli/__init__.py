@@ -23,10 +23,19 @@ DISTRIBUTION = "curve-risk"
 
 
 def discover() -> list[Command]:
-    """Every registered subcommand, sorted by name (a broken plug-in fails loudly)."""
+    """Every registered subcommand, sorted by name (a broken plug-in fails loudly).
+
+    A subcommand whose top-level package is not installed is left out: the serving image ships
+    the core and the service without the lab, and its ``curve --help`` lists only what it can run.
+    """
     commands = []
     for ep in entry_points(group=ENTRY_POINT_GROUP):
-        command = ep.load()
+        try:
+            command = ep.load()
+        except ModuleNotFoundError as err:
+            if err.name and (ep.module + ".").startswith(err.name + "."):
+                continue  # the command's own package is absent, not one of its imports
+            raise
         if not isinstance(command, Command) or command.name != ep.name:
             raise TypeError(f"entry point {ep.name} = {ep.value} is not a Command named {ep.name}")
         commands.append(command)

@@ -14,7 +14,7 @@ only the cheap temporal step when a new frame arrives:
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 from torch import Tensor, nn
@@ -28,6 +28,7 @@ from curve_core.losses import (
     prototype_diversity,
     uncertainty_calibration,
 )
+from curve_core.model.density import EmbeddingDensity
 from curve_core.model.graph_builders import NUM_RULE_RELATIONS, dense_relations, rule_relations
 from curve_core.model.intervention import PrototypeIntervention, UncertaintyGate, relation_sigma
 from curve_core.model.node_encoder import VariationalNodeEncoder, reparameterise
@@ -141,6 +142,7 @@ class CurveModel(nn.Module):
         self.pool = SAGPoolReadout(c.gcn_hidden, r, c.pool_ratio)
         self.temporal_module = TemporalAttention(c.gcn_hidden, c.temporal_in, c.lstm_hidden)
         self.head = AleatoricHead(c.lstm_hidden, c.head_hidden, 2, c.dropout)
+        self.density = EmbeddingDensity(c.gcn_hidden) if c.shift_density else None
 
     # ------------------------------------------------------------------ public API
     @property
@@ -153,13 +155,25 @@ class CurveModel(nn.Module):
 
     def temporal(self, embeddings: Tensor, frame_mask: Tensor) -> Prediction:
         """Sequence prediction from per-frame embeddings (valid frames left-aligned)."""
+        c = self.config
         logits_mu, logits_logvar = self.head(self.temporal_module(embeddings, frame_mask))
+        if c.calibration_scale == 1.0 and c.calibration_bias == 0.0:
+            probability = torch.softmax(logits_mu, dim=-1)[:, 1]
+        else:  # Platt scaling of the collision logit, fitted on validation
+            logit = logits_mu[:, 1] - logits_mu[:, 0]
+            probability = torch.sigmoid(c.calibration_scale * logit + c.calibration_bias)
+        fitted = self.density is not None and bool(self.density.fitted)
         return Prediction(
-            probability=torch.softmax(logits_mu, dim=-1)[:, 1],
+            probability=probability,
             uncertainty=predictive_uncertainty(logits_logvar),
             logits_mu=logits_mu,
             logits_logvar=logits_logvar,
+            shift=self.density(embeddings, frame_mask) if fitted else None,
         )
+
+    def set_calibration(self, scale: float, bias: float) -> None:
+        """Use ``p = sigmoid(scale * z + bias)`` from now on (recorded in ``self.config``)."""
+        self.config = replace(self.config, calibration_scale=scale, calibration_bias=bias)
 
     def forward(
         self,

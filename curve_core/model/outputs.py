@@ -101,16 +101,25 @@ class Prediction:
     """Sequence-level output of :meth:`CurveModel.temporal`.
 
     Attributes:
-        probability: collision probability ``softmax(logits_mu)[:, 1]``, ``(B,)``.
-        uncertainty: mean over classes of ``exp(logits_logvar / 2)``, ``(B,)``.
+        probability: calibrated collision probability ``sigmoid(a z + b)``, ``(B,)``, with
+            ``z = logits_mu[:, 1] - logits_mu[:, 0]`` (``a = 1, b = 0``: ``softmax(logits_mu)``).
+        uncertainty: aleatoric, mean over classes of ``exp(logits_logvar / 2)``, ``(B,)``.
         logits_mu: class-logit means, ``(B, 2)``.
         logits_logvar: class-logit log-variances, ``(B, 2)``.
+        shift: the window's shift score (``model/density.py``), ``(B,)``; ``None`` without a
+            fitted density.
     """
 
     probability: Tensor
     uncertainty: Tensor
     logits_mu: Tensor
     logits_logvar: Tensor
+    shift: Tensor | None = None
+
+    @property
+    def logit(self) -> Tensor:
+        """The uncalibrated collision logit ``z``, ``(B,)``."""
+        return self.logits_mu[:, 1] - self.logits_mu[:, 0]
 
 
 @dataclass

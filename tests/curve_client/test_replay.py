@@ -41,7 +41,7 @@ def test_replay_a_generated_sequence(server: str, capsys: pytest.CaptureFixture)
 
 
 def test_replay_a_dota_clip(server: str, capsys: pytest.CaptureFixture) -> None:
-    from curve_core.lab.dota import default_directory, load_index
+    from curve_lab.dota import default_directory, load_index
 
     if not default_directory().is_dir():
         pytest.skip("the shared DoTA clips are not beside this checkout")

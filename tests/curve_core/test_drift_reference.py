@@ -14,15 +14,15 @@ from curve_core.checkpoint import load_checkpoint, read_checkpoint_json, save_ch
 from curve_core.cli import main
 from curve_core.drift import summarise
 from curve_core.features import frame_features
-from curve_core.lab.experiments import windows
-from curve_core.lab.reference import (
+from curve_core.model.curve import CurveModel
+from curve_lab.experiments import windows
+from curve_lab.reference import (
     StreamOutputs,
     design_effect,
     replay_streams,
     sessions,
     validation_episodes,
 )
-from curve_core.model.curve import CurveModel
 from tests.service.helpers import random_sequence
 
 

@@ -126,7 +126,7 @@ def test_free_bits_floor_each_dimension_and_report_the_plain_kl(make_config) -> 
 
 
 def test_class_weights_weight_the_cross_entropy_per_class() -> None:
-    from curve_core.lab.train import balanced_weights
+    from curve_lab.train import balanced_weights
 
     w = balanced_weights(torch.tensor([0, 0, 0, 1]))
     torch.testing.assert_close(w, torch.tensor([4 / 6, 4 / 2]))

@@ -56,7 +56,7 @@ def random_sequence(seed: int, length: int, **kwargs: Any) -> list[Frame]:
 
 def domain_windows(preset: str, seed: int, num_windows: int) -> list[list[Frame]]:
     """``num_windows`` windows of T frames from the generator's ``preset``."""
-    from curve_core.lab.sim import generate_sequences, get_preset
+    from curve_lab.sim import generate_sequences, get_preset
 
     config = get_preset(preset, seed=seed, num_sequences=num_windows, window=WINDOW)
     return [list(seq.frames) for seq in generate_sequences(config)]

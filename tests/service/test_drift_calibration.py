@@ -2,11 +2,11 @@
 
 Traffic is what ``curve replay --preset P --seed S --index I`` posts for I = 0..49 (sequences
 of T frames, one session each, posted frame by frame one session after another), answered by
-the checkpoint as the service answers it (:func:`curve_core.lab.reference.replay_streams`), and
+the checkpoint as the service answers it (:func:`curve_lab.reference.replay_streams`), and
 fed to the service's :class:`~service.drift.DriftMonitor` built from the default settings
 (uncertainty PSI/KS and the collision probability's mean, ``alpha`` split between them). The
 gauge ``curve_uncertainty_drift_detected`` is read after every prediction. The measurement
-behind the defaults is ``python -m curve_core.lab.reference_calibration`` (1,000 predictions
+behind the defaults is ``python -m curve_lab.reference_calibration`` (1,000 predictions
 per seed, 5 shifted seeds); this is its bounded form.
 
 The checkpoint is ``weights/curve-v1`` unless ``DRIFT_TEST_CHECKPOINT`` names another; its
@@ -22,9 +22,9 @@ from typing import Any
 
 import pytest
 
-from curve_core.lab.reference import StreamOutputs
-from curve_core.lab.reference_calibration import SHIFTED_SEED_OFFSET, checkpoint_reference, traffic
 from curve_core.model.curve import CurveModel
+from curve_lab.reference import StreamOutputs
+from curve_lab.reference_calibration import SHIFTED_SEED_OFFSET, checkpoint_reference, traffic
 from service.drift import DriftMonitor
 from service.metrics import ServiceMetrics
 from service.settings import Settings

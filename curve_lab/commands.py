@@ -1,0 +1,307 @@
+"""The lab's ``curve`` subcommands: train, evaluate, report, diagnose, plot, sim and bench.
+
+Flags that configure a dataclass take their defaults from it (``TrainConfig``,
+``ProtocolSizes``, ``EvaluateJob``); nothing heavy is imported until a subcommand runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+from curve_core.cli.command import Command
+from curve_core.cli.dataclass_flags import add_fields, from_args
+
+log = logging.getLogger(__name__)
+
+SIZE_FIELDS = ("source", "shifted", "windows_per_episode", "data_seed")
+TRAIN_FIELDS = (
+    "epochs",
+    "patience",
+    "lr",
+    "weight_decay",
+    "batch_size",
+    "clutter_augment",
+    "lambda_consistency",
+    "clutter_max_objects",
+)
+JOB_FIELDS = (
+    "noise",
+    "adaptation",
+    "adaptation_sequences",
+    "fine_tune_epochs",
+    "oracle_epochs",
+    "save_models",
+)
+HELPS = {
+    "source": "source-domain sequences (paper protocol) or episodes (windows protocol)",
+    "shifted": "zero-shot shifted test sequences (episodes)",
+    "windows_per_episode": "windows sampled per source episode (windows protocol)",
+    "data_seed": "the benchmark's seed, fixed across model seeds",
+    "epochs": "maximum training epochs",
+    "patience": "stop after this many epochs without a better validation AUC",
+    "lr": "AdamW learning rate",
+    "weight_decay": "AdamW (decoupled) weight decay",
+    "batch_size": "sequences per optimisation step",
+    "clutter_augment": "pair every batch with a copy whose lights/signs are resampled "
+    "independently of the label (curve_lab/counterfactual.py)",
+    "lambda_consistency": "weight of the paired logit-consistency term (with --clutter-augment)",
+    "clutter_max_objects": "light/sign objects added to a counterfactual copy: 0..this many",
+    "noise": "measure the App. D box-noise robustness table",
+    "adaptation": "measure the low-data adaptation table (real_like)",
+    "adaptation_sequences": "real_like sequences generated for adaptation",
+    "fine_tune_epochs": "fine-tuning epochs per adaptation fraction (paper: 50)",
+    "oracle_epochs": "epochs of the oracle trained on the full target (paper: 200)",
+    "save_models": "write each trained run's weights to OUT/models/VARIANT-seedN",
+}
+BENCHES = {
+    "model-latency": "curve_lab.bench.model_latency",
+    "generator-speed": "curve_lab.bench.generator_speed",
+    "training-probe": "curve_lab.bench.training_probe",
+    "readout-probe": "curve_lab.bench.readout_probe",
+}
+
+
+def _add_training(parser: argparse.ArgumentParser) -> None:
+    from curve_lab.experiments import ProtocolSizes
+    from curve_lab.train import TrainConfig
+
+    add_fields(parser.add_argument_group("data"), ProtocolSizes, SIZE_FIELDS, HELPS)
+    optimisation = parser.add_argument_group("optimisation")
+    add_fields(optimisation, TrainConfig, TRAIN_FIELDS, HELPS)
+    optimisation.add_argument(
+        "--max-minutes", type=float, default=None, help="wall-clock budget per training run"
+    )
+    optimisation.add_argument(
+        "--threads", type=int, default=None, help="torch intra-op threads (default: torch's)"
+    )
+
+
+def _sizes_and_train(args: argparse.Namespace) -> tuple[object, object]:
+    import torch
+
+    from curve_lab.experiments import ProtocolSizes
+    from curve_lab.train import TrainConfig
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    sizes = from_args(ProtocolSizes, args, SIZE_FIELDS)
+    max_seconds = args.max_minutes * 60 if args.max_minutes else None
+    return sizes, from_args(TrainConfig, args, TRAIN_FIELDS, max_seconds=max_seconds)
+
+
+def _add_protocol(parser: argparse.ArgumentParser, default: str) -> None:
+    parser.add_argument(
+        "--protocol",
+        choices=("windows", "paper"),
+        default=default,
+        help="windows: service-like windows; paper: fixed 10-frame sequences",
+    )
+
+
+# ---------------------------------------------------------------------------- train
+def _train_arguments(parser: argparse.ArgumentParser) -> None:
+    from curve_lab.pipeline import TrainJob
+
+    parser.add_argument("--out", type=Path, required=True, help="checkpoint path (no suffix)")
+    _add_protocol(parser, TrainJob.protocol)
+    parser.add_argument("--seed", type=int, default=0, help="model seed")
+    parser.add_argument(
+        "--dota",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="measure the DoTA zero-shot figure (needs ../shared/data/dota)",
+    )
+    parser.add_argument(
+        "--diagnostics",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="measure the cue counterfactuals and the shift decomposition (cue_effect)",
+    )
+    _add_training(parser)
+
+
+def _train(args: argparse.Namespace) -> int:
+    from curve_lab.pipeline import TrainJob, train_shipped
+
+    sizes, train = _sizes_and_train(args)
+    job = TrainJob(args.out, args.protocol, args.seed, sizes, train, args.dota, args.diagnostics)
+    meta = train_shipped(job)
+    log.info("metrics: %s", meta["metrics"])
+    return 0
+
+
+train = Command("train", "train CURVE and write a checkpoint", _train_arguments, _train)
+
+
+# ---------------------------------------------------------------------------- evaluate
+def _evaluate_arguments(parser: argparse.ArgumentParser) -> None:
+    from curve_lab.experiments import VARIANTS
+    from curve_lab.pipeline import EvaluateJob
+
+    parser.add_argument("--out", type=Path, required=True, help="folder for evaluation.{json,md}")
+    _add_protocol(parser, EvaluateJob.protocol)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="model seeds")
+    parser.add_argument(
+        "--variants",
+        nargs="*",
+        choices=list(VARIANTS),
+        default=list(VARIANTS),
+        metavar="VARIANT",
+        help=f"variants to train: {', '.join(VARIANTS)}",
+    )
+    parser.add_argument(
+        "--checkpoint",
+        type=Path,
+        default=None,
+        help="evaluate it as the curve run (unless curve is in --variants) "
+        "and merge the results into its JSON",
+    )
+    add_fields(parser.add_argument_group("tables"), EvaluateJob, JOB_FIELDS, HELPS)
+    _add_training(parser)
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from curve_lab.pipeline import EvaluateJob, evaluate
+
+    sizes, train = _sizes_and_train(args)
+    job = from_args(
+        EvaluateJob,
+        args,
+        JOB_FIELDS,
+        out=args.out,
+        protocol=args.protocol,
+        seeds=tuple(args.seeds),
+        variants=tuple(args.variants),
+        sizes=sizes,
+        train=train,
+        checkpoint=args.checkpoint,
+    )
+    evaluate(job)
+    return 0
+
+
+evaluate = Command(
+    "evaluate", "train and evaluate variants over seeds: the tables", _evaluate_arguments, _evaluate
+)
+
+
+# ---------------------------------------------------------------------------- report
+def _report_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "inputs", nargs="+", type=Path, help="evaluation.json files of one protocol"
+    )
+    parser.add_argument("--out", type=Path, required=True, help="folder for the merged report")
+    parser.add_argument(
+        "--checkpoint", type=Path, default=None, help="merge the tables into its JSON"
+    )
+
+
+def _report(args: argparse.Namespace) -> int:
+    from curve_lab.pipeline import merge_reports
+
+    merge_reports(args.inputs, args.out, args.checkpoint)
+    return 0
+
+
+report = Command(
+    "report", "merge evaluation.json files into one report", _report_arguments, _report
+)
+
+
+# ---------------------------------------------------------------------------- diagnose
+def _diagnose_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("report", type=Path, help="an evaluation.json (rewritten in place)")
+    parser.add_argument(
+        "--models",
+        type=Path,
+        nargs="*",
+        default=[],
+        help="checkpoints saved by curve evaluate (OUT/models/VARIANT-seedN.json)",
+    )
+    parser.add_argument(
+        "--checkpoint",
+        type=Path,
+        default=None,
+        help="the shipped checkpoint (the report's curve seed-0 run): measured too, and its "
+        "JSON gets cue_effect, shift_decomposition and the merged tables",
+    )
+
+
+def _diagnose(args: argparse.Namespace) -> int:
+    from curve_lab.diagnose import diagnose_report
+
+    diagnose_report(args.report, args.models, args.checkpoint)
+    return 0
+
+
+diagnose = Command(
+    "diagnose",
+    "cue counterfactuals and the shift decomposition on saved models, into a report",
+    _diagnose_arguments,
+    _diagnose,
+)
+
+
+# ---------------------------------------------------------------------------- plot
+def _plot_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("report", type=Path, help="an evaluation.json (from evaluate or report)")
+    parser.add_argument("--out", type=Path, required=True, help="folder for the PNG files")
+    parser.add_argument(
+        "--checkpoint",
+        type=Path,
+        default=None,
+        help="plot its uncertainty densities on the report's benchmark",
+    )
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from curve_lab.plots import plot_command
+
+    for path in plot_command(args.report, args.out, args.checkpoint):
+        log.info("wrote %s", path)
+    return 0
+
+
+plot = Command("plot", "PNG plots of an evaluation (needs the plot extra)", _plot_arguments, _plot)
+
+
+# ---------------------------------------------------------------------------- sim
+def _sim_arguments(parser: argparse.ArgumentParser) -> None:
+    from curve_lab.sim.cli import add_arguments
+
+    add_arguments(parser)
+
+
+def _sim(args: argparse.Namespace) -> int:
+    from curve_lab.sim.cli import run
+
+    return run(args)
+
+
+sim = Command("sim", "generate a benchmark domain's sequences (JSON lines)", _sim_arguments, _sim)
+
+
+# ---------------------------------------------------------------------------- bench
+def _bench_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("benchmark", choices=sorted(BENCHES), help="which benchmark to run")
+    parser.add_argument(
+        "rest",
+        nargs=argparse.REMAINDER,
+        default=[],
+        help="its own flags (curve bench NAME --help lists them)",
+    )
+
+
+def _bench(args: argparse.Namespace) -> int:
+    import runpy
+    import sys
+
+    # Exactly `python -m <module> <flags>`, with the program name users typed.
+    sys.argv = [f"curve bench {args.benchmark}", *args.rest]
+    runpy.run_module(BENCHES[args.benchmark], run_name="__main__", alter_sys=True)
+    return 0
+
+
+bench = Command("bench", "benchmarks and diagnostics that print figures", _bench_arguments, _bench)

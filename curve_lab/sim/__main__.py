@@ -1,0 +1,16 @@
+"""``python -m curve_lab.sim``: the same as ``curve sim``."""
+
+import argparse
+import logging
+
+from curve_lab.sim.cli import add_arguments, run
+
+if __name__ == "__main__":
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    cli = argparse.ArgumentParser(
+        prog="python -m curve_lab.sim",
+        description="Generate a benchmark domain's sequences (JSON lines).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    add_arguments(cli)
+    raise SystemExit(run(cli.parse_args()))
