@@ -170,16 +170,28 @@ return out
 #       max_bytes, min_idle, probability, uncertainty, uncertain, created_at, updated_at,
 #       frames... (the new frame only, or the whole window when the session vanished).
 # -> {'ok', capacity_evictions} | {'order', last} | {'missing'}.
+#
+# frame_index stays the decimal text Python sent, stored as it is in ``last``: a Lua number is a
+# double, exact only up to 2^53, and indices go up to 2^63 - 1. Canonical digits (no sign, no
+# leading zero) order by their length, then by two parts of at most 10 digits, each exact.
 _APPEND = (
     _LUA_COMMON
     + """
+local function after(a, b)
+  if #a ~= #b then return #a > #b end
+  local cut = #a - 9
+  if cut <= 0 then return tonumber(a) > tonumber(b) end
+  local high_a, high_b = tonumber(string.sub(a, 1, cut)), tonumber(string.sub(b, 1, cut))
+  if high_a ~= high_b then return high_a > high_b end
+  return tonumber(string.sub(a, cut + 1)) > tonumber(string.sub(b, cut + 1))
+end
 local m, now, ttl_ms, T = ARGV[2], tonumber(ARGV[3]), tonumber(ARGV[4]), tonumber(ARGV[5])
-local index, window, nbytes = tonumber(ARGV[6]), tonumber(ARGV[7]), tonumber(ARGV[8])
+local index, window, nbytes = ARGV[6], tonumber(ARGV[7]), tonumber(ARGV[8])
 local max_sessions, max_bytes, min_idle = tonumber(ARGV[9]), tonumber(ARGV[10]), tonumber(ARGV[11])
 local fk, mk = P .. 'f:' .. m, P .. 'm:' .. m
 local sent = #ARGV - 16
 local last = redis.call('HGET', mk, 'last')
-if last and index <= tonumber(last) then
+if last and not after(index, last) then
   if redis.call('ZREM', P .. 'res', m) == 1 then tenant_add(m, -1) end
   return {'order', last}
 end
@@ -423,7 +435,7 @@ class RedisStore(SessionStore):
             self.now(),
             max(1, round(self.ttl_s * 1000)),
             self.window,
-            state.last_frame_index,
+            str(state.last_frame_index),  # canonical decimal text (see _APPEND)
             len(state.frames),
             state.nbytes,
             self.max_sessions,

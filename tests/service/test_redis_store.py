@@ -352,3 +352,53 @@ def test_two_apps_share_sessions_and_a_redis_outage_is_503_then_recovers(
     assert one.get("/health/ready").status_code == 200
     assert one.post("/v1/sessions/s/frames", json=frame(0)).status_code == 200
     assert two.post("/v1/sessions/s/frames", json=frame(1)).status_code == 200
+
+
+# ---------------------------------------------------------------------- exact frame indices
+BIG = (2**53, 2**53 + 1, 10**17, 10**17 + 1, 2**62, 2**62 + 1, 2**63 - 2, 2**63 - 1)
+
+
+def big_index_answers(client: Any) -> list[tuple[int, int | None]]:
+    """Status and ``last_frame_index`` of each frame of a session walking up to 2^63 - 1, each
+    index once accepted and once replayed (then one past the schema's bound)."""
+    answers = []
+    for index in BIG:
+        for _ in range(2):
+            r = client.post("/v1/sessions/big/frames", json=frame(index))
+            answers.append((r.status_code, r.json().get("last_frame_index")))
+    r = client.post("/v1/sessions/big/frames", json=frame(2**63))
+    answers.append((r.status_code, None))
+    answers.append((200, client.get("/v1/sessions/big").json()["last_frame_index"]))
+    return answers
+
+
+def test_frame_indices_up_to_2_63_compare_exactly_on_both_stores(
+    server: RedisServer, make_client: Callable[..., Any]
+) -> None:
+    expected = [a for index in BIG for a in ((200, None), (409, index))]
+    expected += [(422, None), (200, 2**63 - 1)]
+    memory = big_index_answers(make_client())
+    shared = big_index_answers(make_client(session_store=server.url))
+    assert memory == expected
+    assert shared == expected
+    meta = server.admin().keys("*m:default/big")
+    assert server.admin().hget(meta[0], "last") == str(2**63 - 1).encode()  # digits, no exponent
+
+
+@pytest.mark.anyio
+@pytest.mark.parametrize("last", [2**53 + 1, 10**17 + 1, 2**63 - 1])
+async def test_the_append_refuses_a_big_index_one_below_the_stored_one(
+    server: RedisServer, last: int
+) -> None:
+    """Another process stored ``last``; this one's ``last - 1`` (one the double rounds to the
+    same value) must be refused by the script itself, with the exact last index."""
+    async with open_store(server.url) as other, open_store(server.url) as this:
+        await post(other, "s", last)
+        stale = SessionState.new("s", this.now()).with_frame(
+            record(last - 1), WINDOW, probability=0.5, uncertainty=0.2, uncertain=False, now=1.0
+        )
+        with pytest.raises(FrameOutOfOrder) as refused:
+            await this.put(stale)
+        assert refused.value.extensions["last_frame_index"] == last
+        state = await this.get("s")
+        assert state is not None and [f.frame_index for f in state.frames] == [last]
