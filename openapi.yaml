@@ -939,15 +939,27 @@ components:
           maximum: 1.0
           minimum: 0.0
           title: Collision Probability
+          description: calibrated probability that the window leads to ego contact, at the source domain's
+            base rate (the model card states it)
         uncertainty:
           type: number
           minimum: 0.0
           title: Uncertainty
-          description: mean over classes of exp(logvar / 2)
+          description: 'aleatoric: mean over classes of exp(logvar / 2) of the logit head'
+        shift_score:
+          anyOf:
+          - type: number
+            minimum: 0.0
+          - type: 'null'
+          title: Shift Score
+          description: how far the window's frame embeddings lie from the training distribution (mean
+            Mahalanobis distance per dimension; about 1 on source-like scenes); null for a checkpoint
+            without a shift density. The drift monitor watches it.
         uncertain:
           type: boolean
           title: Uncertain
-          description: uncertainty above the checkpoint's reference threshold
+          description: the expected error rate min(p, 1 - p) exceeds the checkpoint's stated level, or
+            the shift score exceeds the source reference's 99th percentile
         graph:
           anyOf:
           - $ref: '#/components/schemas/FrameGraph'
@@ -962,12 +974,13 @@ components:
       - window
       - collision_probability
       - uncertainty
+      - shift_score
       - uncertain
       - graph
       - model
       title: FrameResponse
       examples:
-      - collision_probability: 0.12
+      - collision_probability: 0.04
         frame_index: 0
         graph:
           edges:
@@ -1003,8 +1016,9 @@ components:
           timestamp: 0.0
         model:
           name: curve
-          version: 1.0.0
+          version: 3.0.0
         session_id: car-42
+        shift_score: 0.82
         uncertain: false
         uncertainty: 0.35
         window:
@@ -1316,13 +1330,27 @@ components:
           maximum: 1.0
           minimum: 0.0
           title: Collision Probability
+          description: calibrated probability that the window leads to ego contact, at the source domain's
+            base rate (the model card states it)
         uncertainty:
           type: number
           minimum: 0.0
           title: Uncertainty
+          description: 'aleatoric: mean over classes of exp(logvar / 2) of the logit head'
+        shift_score:
+          anyOf:
+          - type: number
+            minimum: 0.0
+          - type: 'null'
+          title: Shift Score
+          description: how far the window's frame embeddings lie from the training distribution (mean
+            Mahalanobis distance per dimension; about 1 on source-like scenes); null for a checkpoint
+            without a shift density. The drift monitor watches it.
         uncertain:
           type: boolean
           title: Uncertain
+          description: the expected error rate min(p, 1 - p) exceeds the checkpoint's stated level, or
+            the shift score exceeds the source reference's 99th percentile
         window:
           $ref: '#/components/schemas/WindowInfo'
         frames:
@@ -1338,6 +1366,7 @@ components:
       required:
       - collision_probability
       - uncertainty
+      - shift_score
       - uncertain
       - window
       - frames
@@ -1345,7 +1374,7 @@ components:
       - model
       title: PredictResponse
       examples:
-      - collision_probability: 0.12
+      - collision_probability: 0.04
         frames:
         - edges:
           - score: 0.93
@@ -1380,7 +1409,8 @@ components:
           timestamp: 0.0
         model:
           name: curve
-          version: 1.0.0
+          version: 3.0.0
+        shift_score: 0.82
         stats:
           avg_degree: 0.4
           avg_edges: 1.0

@@ -97,7 +97,8 @@ def diagnose(model: CurveModel, sets: DiagnosticSets) -> dict[str, Any]:
     """Acc/AUC/MCC and mean logit on every set, and the cue logit effect.
 
     Returns ``{"cue": {set: metrics}, "cue_logit_effect": float, "cue_logit_effect_std":
-    float (std of the per-window differences), "shift": {set: metrics}}``.
+    float (std of the per-window differences), "cue_logit_effect_served": float (on the
+    calibrated logit), "shift": {set: metrics}}``.
     """
     logits: dict[str, np.ndarray] = {}
 
@@ -118,6 +119,8 @@ def diagnose(model: CurveModel, sets: DiagnosticSets) -> dict[str, Any]:
         "cue": cue,
         "cue_logit_effect": float(paired.mean()),
         "cue_logit_effect_std": float(paired.std()),
+        # On the logit of the probability the service returns (Platt's a times the raw effect).
+        "cue_logit_effect_served": float(paired.mean()) * model.config.calibration_scale,
         "shift": shift,
     }
 
@@ -129,6 +132,7 @@ def checkpoint_blocks(figures: dict[str, Any], sets: DiagnosticSets) -> dict[str
         "cue_effect": {
             "logit_effect": figures["cue_logit_effect"],
             "logit_effect_std": figures["cue_logit_effect_std"],
+            "served_logit_effect": figures.get("cue_logit_effect_served"),
             "sets": {k: v | described["cue"][k] for k, v in figures["cue"].items()},
         },
         "shift_decomposition": {k: v | described["shift"][k] for k, v in figures["shift"].items()},

@@ -22,6 +22,7 @@ import torch
 from curve_core.config import CurveConfig
 from curve_core.model.curve import CurveModel
 from curve_lab.dataset import SequenceTensors
+from curve_lab.posthoc import fit_posthoc, posthoc_figures
 from curve_lab.sim import LabelledSequence, generate_episodes, generate_sequences, get_preset
 from curve_lab.sim import sample_windows as sim_sample_windows
 from curve_lab.train import EpochHook, EvalOutputs, TrainConfig, TrainResult, fit, predict
@@ -199,9 +200,16 @@ class Run:
     tau: float
     test: EvalOutputs
     shifted: EvalOutputs
+    calibration: dict[str, object] | None = None  # :func:`curve_lab.posthoc.fit_posthoc`
 
     def summary(self) -> dict[str, object]:
-        return {
+        posthoc = {}
+        if self.calibration is not None:
+            posthoc = {
+                "calibration": self.calibration,
+                "posthoc": posthoc_figures(self.test, self.shifted),
+            }
+        return posthoc | {
             "variant": self.variant,
             "seed": self.seed,
             "tau": self.tau,
@@ -224,7 +232,8 @@ def train_run(
     progress: Callable[[str], None] = log.info,
     on_epoch: EpochHook | None = None,
 ) -> Run:
-    """Train one variant with one seed, choose tau on validation, evaluate test and shifted.
+    """Train one variant with one seed, choose tau on validation, fit the post-hoc outputs
+    (calibration on validation, shift density on train), evaluate test and shifted.
 
     ``on_epoch`` is handed to :func:`fit` (progress bars, diagnostics).
     """
@@ -240,9 +249,9 @@ def train_run(
         on_epoch=on_epoch,
     )
     tau = choose_tau(model, bench.val)
-    return Run(
-        variant, seed, model, result, tau, predict(model, bench.test), predict(model, bench.shifted)
-    )
+    calibration = fit_posthoc(model, bench.train, bench.val)
+    test, shifted = predict(model, bench.test), predict(model, bench.shifted)
+    return Run(variant, seed, model, result, tau, test, shifted, calibration)
 
 
 def mean_std(values: Sequence[float]) -> dict[str, float]:

@@ -45,3 +45,50 @@ def uncertainty_separation(
         "n_cor": int(cor.size),
         "n_wro": int(wro.size),
     }
+
+
+def expected_calibration_error(probability: np.ndarray, label: np.ndarray, bins: int = 15) -> float:
+    """ECE over ``bins`` equal-mass bins: the mass-weighted mean |mean p - positive rate|."""
+    probability, label = np.asarray(probability, dtype=float), np.asarray(label, dtype=float)
+    order = np.argsort(probability, kind="stable")
+    gaps = [
+        abs(probability[idx].mean() - label[idx].mean()) * len(idx)
+        for idx in np.array_split(order, min(bins, len(order)))
+        if len(idx)
+    ]
+    return float(sum(gaps) / len(probability))
+
+
+def reliability_bins(
+    probability: np.ndarray, label: np.ndarray, bins: int = 15
+) -> list[dict[str, float]]:
+    """The reliability diagram's points: per equal-mass bin, mean p, positive rate and count."""
+    probability, label = np.asarray(probability, dtype=float), np.asarray(label, dtype=float)
+    order = np.argsort(probability, kind="stable")
+    return [
+        {"p": float(probability[i].mean()), "rate": float(label[i].mean()), "n": len(i)}
+        for i in np.array_split(order, min(bins, len(order)))
+        if len(i)
+    ]
+
+
+def calibration_metrics(probability: np.ndarray, label: np.ndarray) -> dict[str, float]:
+    """ECE (15 equal-mass bins), Brier, the Brier of a constant at the base rate, mean p."""
+    probability, label = np.asarray(probability, dtype=float), np.asarray(label, dtype=float)
+    base = float(label.mean())
+    return {
+        "ece": expected_calibration_error(probability, label),
+        "brier": float(((probability - label) ** 2).mean()),
+        "brier_constant": float(((base - label) ** 2).mean()),
+        "mean_probability": float(probability.mean()),
+        "base_rate": base,
+    }
+
+
+def separation_auroc(inside: np.ndarray, outside: np.ndarray) -> float:
+    """AUROC of a score for telling ``outside`` (positives) from ``inside`` values."""
+    inside, outside = np.asarray(inside, dtype=float), np.asarray(outside, dtype=float)
+    if not (inside.size and outside.size):
+        return float("nan")
+    y = np.r_[np.zeros(inside.size), np.ones(outside.size)]
+    return float(roc_auc_score(y, np.r_[inside, outside]))

@@ -66,14 +66,14 @@ log = logging.getLogger(__name__)
 
 NOISE_METHODS = ("curve", "rs2g_0.25")  # the paper's noise table: CURVE vs RS2G
 ADAPTATION_METHODS = ("curve", "rs2g_0.25", "rule_based")
-CHECKPOINT_VERSION = "2.0.0"  # curve-v2: config version 2 (docs/model.md)
+CHECKPOINT_VERSION = "3.0.0"  # curve-v3: config version 3 (docs/model.md)
 
 
 @dataclass
 class TrainJob:
     """Everything ``curve train`` needs; CLI flags parse into it."""
 
-    out: Path = Path("weights/curve-v2")
+    out: Path = Path("weights/curve-v3")
     protocol: str = "windows"
     seed: int = 0
     sizes: ProtocolSizes = field(default_factory=ProtocolSizes)
@@ -98,7 +98,8 @@ def provenance(job_train: TrainConfig, bench: Benchmark, seconds: float, **extra
 def run_metrics(run: Run) -> dict[str, Any]:
     """The checkpoint's ``metrics`` block: the evaluation part of the run's record."""
     record = run.summary()
-    return {k: record[k] for k in ("test", "shifted", "val_auc", "separation")}
+    keys = ("test", "shifted", "val_auc", "separation", "posthoc")
+    return {k: record[k] for k in keys if k in record}
 
 
 def run_health(run: Run, bench: Benchmark) -> dict[str, Any]:
@@ -127,14 +128,20 @@ def dota_figure(run: Run) -> dict[str, Any] | None:
 
 
 def train_shipped(job: TrainJob) -> dict[str, Any]:
-    """Train CURVE on the service's windows, pick tau on validation, write the checkpoint."""
+    """Train CURVE on the service's windows, fit its post-hoc outputs, write the checkpoint."""
     start = time.monotonic()
     config = CurveConfig()
     bench = build_benchmark(job.protocol, config, job.sizes)
     log.info("benchmark: %s", json.dumps(bench.describe()))
     with epoch_bar(f"curve seed {job.seed}", job.train.epochs) as on_epoch:
         run = train_run("curve", job.seed, bench, job.train, config, on_epoch=on_epoch)
-    seconds = time.monotonic() - start
+    meta = shipped_meta(run, bench, job, time.monotonic() - start)
+    save_checkpoint(run.model, job.out, name="curve", version=CHECKPOINT_VERSION, meta=meta)
+    return meta
+
+
+def shipped_meta(run: Run, bench: Benchmark, job: TrainJob, seconds: float) -> dict[str, Any]:
+    """Everything a shipped checkpoint's JSON records of its run beside the weights."""
     meta: dict[str, Any] = {
         "provenance": provenance(
             job.train,
@@ -146,18 +153,18 @@ def train_shipped(job: TrainJob) -> dict[str, Any]:
             total_wall_seconds=round(seconds, 1),
         ),
         "metrics": run_metrics(run),
+        "calibration": run.calibration,
         "reference": reference_distribution(run.model, job.sizes),
         "ci_check": ci_check(run.model),
-        # Issue 12's training-health figures: is the graph path learning, and on what graph.
+        # Training health: is the graph path learning, and on what graph.
         "health": run_health(run, bench),
         "history": run.result.history,
     }
     if job.dota and (figure := dota_figure(run)) is not None:
         meta["dota_zero_shot"] = figure
     if job.diagnostics:
-        sets = build_diagnostic_sets(job.protocol, config, job.sizes)
+        sets = build_diagnostic_sets(job.protocol, run.model.config, job.sizes)
         meta |= checkpoint_blocks(diagnose(run.model, sets), sets)
-    save_checkpoint(run.model, job.out, name="curve", version=CHECKPOINT_VERSION, meta=meta)
     return meta
 
 

@@ -35,11 +35,12 @@ from curve_core.checkpoint import load_checkpoint, update_checkpoint_meta
 from curve_core.drift import summarise
 from curve_core.features import Frame, frame_features
 from curve_core.model.curve import CurveModel
+from curve_core.uncertain import ERROR_RATE, SHIFT_QUANTILE
 from curve_lab.sim import Episode, generate_episodes, get_preset
 
 log = logging.getLogger(__name__)
 
-UNCERTAIN_QUANTILE = 0.9  # the `uncertain` flag: above the 90th percentile of the reference
+UNCERTAIN_QUANTILE = 0.9  # curve-v1/v2's `uncertain` flag: above the reference's 90th percentile
 ENCODE_CHUNK = 256  # frames per encode_frames call (sorted by node count: little padding)
 TEMPORAL_CHUNK = 1024  # windows per temporal call
 VALIDATION_SEED_OFFSET = 10  # build_benchmark: split k of the windows protocol at data_seed + 10 k
@@ -58,12 +59,14 @@ class StreamOutputs:
         stream: index of the frame's stream, ``(M,)`` int64.
         position: the frame's position in its stream (window length ``min(position + 1, T)``),
             ``(M,)`` int64.
+        shift: the window's shift score, ``(M,)`` float64 (``None`` without a fitted density).
     """
 
     uncertainty: np.ndarray
     probability: np.ndarray
     stream: np.ndarray
     position: np.ndarray
+    shift: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.uncertainty)
@@ -84,11 +87,12 @@ def _embeddings(model: CurveModel, features: Sequence[np.ndarray]) -> np.ndarray
 @torch.inference_mode()
 def _temporal(
     model: CurveModel, embeddings: np.ndarray, ends: np.ndarray, lengths: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """``temporal`` over the windows ``embeddings[end - length + 1 : end + 1]``, left-aligned."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """``temporal`` over the windows ``embeddings[end - length + 1 : end + 1]``, left-aligned:
+    probability, uncertainty and shift score (``None`` without a fitted density)."""
     t = model.config.window
     steps = np.arange(t)
-    probability, uncertainty = [], []
+    probability, uncertainty, shift = [], [], []
     for start in range(0, len(ends), TEMPORAL_CHUNK):
         end, length = ends[start : start + TEMPORAL_CHUNK], lengths[start : start + TEMPORAL_CHUNK]
         frame_mask = steps[None, :] < length[:, None]  # (B, T)
@@ -97,7 +101,10 @@ def _temporal(
         pred = model.temporal(torch.from_numpy(batch), torch.from_numpy(frame_mask))
         probability.append(pred.probability.double().numpy())
         uncertainty.append(pred.uncertainty.double().numpy())
-    return np.concatenate(probability), np.concatenate(uncertainty)
+        if pred.shift is not None:
+            shift.append(pred.shift.double().numpy())
+    shifts = np.concatenate(shift) if shift else None
+    return np.concatenate(probability), np.concatenate(uncertainty), shifts
 
 
 def replay_streams(model: CurveModel, streams: Sequence[Sequence[Frame]]) -> StreamOutputs:
@@ -115,10 +122,10 @@ def replay_streams(model: CurveModel, streams: Sequence[Sequence[Frame]]) -> Str
     stream = np.repeat(np.arange(len(streams)), [len(s) for s in streams])  # (M,)
     position = np.concatenate([np.arange(len(s)) for s in streams])  # (M,)
     ends = np.arange(len(features))  # row of each window's last frame, (M,)
-    probability, uncertainty = _temporal(
+    probability, uncertainty, shift = _temporal(
         model, _embeddings(model, features), ends, np.minimum(position + 1, t)
     )
-    return StreamOutputs(uncertainty, probability, stream, position)
+    return StreamOutputs(uncertainty, probability, stream, position, shift)
 
 
 def validation_episodes(data_seed: int, episodes: int, window: int) -> list[Episode]:
@@ -218,7 +225,7 @@ def replay_reference(
     """
     out = replay_streams(model, streams)
     uncertainty = stream_summary(out, out.uncertainty)
-    return {
+    block = {
         "n": len(out),
         "split": split,
         "replay": {"sessions": len(streams), "window": model.config.window, **replay},
@@ -227,6 +234,14 @@ def replay_reference(
         "uncertainty_threshold": float(np.quantile(out.uncertainty, UNCERTAIN_QUANTILE)),
         "uncertainty_threshold_quantile": UNCERTAIN_QUANTILE,
     }
+    if out.shift is not None:  # the drift monitor watches the shift score (service/drift.py)
+        block["shift"] = stream_summary(out, out.shift)
+        block["uncertain_rule"] = {
+            "error_rate": ERROR_RATE,
+            "shift_quantile": SHIFT_QUANTILE,
+            "shift_threshold": float(np.quantile(out.shift, SHIFT_QUANTILE)),
+        }
+    return block
 
 
 def validation_reference(

@@ -38,6 +38,8 @@ class RunRecord:
     adaptation: list[Row] | None = None
     health: dict[str, Any] | None = None  # :func:`curve_lab.pipeline.run_health`
     diagnostics: dict[str, Any] | None = None  # :mod:`curve_lab.diagnostics`
+    calibration: dict[str, Any] | None = None  # :func:`curve_lab.posthoc.fit_posthoc`
+    posthoc: dict[str, Any] | None = None  # :func:`curve_lab.posthoc.posthoc_figures`
     extra: dict[str, Any] = field(default_factory=dict)
 
     @classmethod

@@ -70,7 +70,8 @@ class EvalOutputs:
     label: np.ndarray
     num_edges: np.ndarray
     num_nodes: np.ndarray
-    logit: np.ndarray | None = None  # logit of the collision probability, logits_mu[1] - [0]
+    logit: np.ndarray | None = None  # the raw collision logit, logits_mu[1] - [0]
+    shift: np.ndarray | None = None  # the window's shift score (a fitted shift density only)
 
     def metrics(self) -> dict[str, float]:
         return {
@@ -108,7 +109,7 @@ def predict(
     model.eval()
     rng = np.random.default_rng(noise_seed)
     anchors = model.config.num_anchors
-    out: dict[str, list[np.ndarray]] = {k: [] for k in ("p", "u", "y", "e", "n", "z")}
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ("p", "u", "y", "e", "n", "z", "s")}
     for batch in data.batches(batch_size):
         x = batch.x
         if noise_sigma > 0:
@@ -120,12 +121,15 @@ def predict(
         logits = output.prediction.logits_mu
         out["z"].append((logits[:, 1] - logits[:, 0]).numpy())
         out["u"].append(output.prediction.uncertainty.numpy())
+        if output.prediction.shift is not None:
+            out["s"].append(output.prediction.shift.numpy())
         out["y"].append(batch.label.numpy())
         out["e"].append(output.frames.num_edges().numpy())
         out["n"].append(output.frames.num_nodes().numpy())
     model.train(was_training)
     p, u, y, e, n, z = (np.concatenate(out[k]) for k in ("p", "u", "y", "e", "n", "z"))
-    return EvalOutputs(probability=p, uncertainty=u, label=y, num_edges=e, num_nodes=n, logit=z)
+    s = np.concatenate(out["s"]) if out["s"] else None
+    return EvalOutputs(p, u, y, e, n, logit=z, shift=s)
 
 
 def _trainable(model: CurveModel, freeze: tuple[str, ...]) -> list[torch.nn.Parameter]:

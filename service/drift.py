@@ -1,5 +1,5 @@
-"""Drift of the service's answers: recent uncertainties and collision probabilities against the
-checkpoint's reference."""
+"""Drift of the service's answers: the recent shift scores (or, for a checkpoint without a shift
+density, uncertainties) and collision probabilities against the checkpoint's reference."""
 
 from __future__ import annotations
 
@@ -37,9 +37,13 @@ class DriftMonitor:
     a model step. The measurement behind the split and the defaults is in
     :class:`curve_core.drift.DriftRule`'s docstring.
 
+    The first test watches the checkpoint's shift score, the output that moves when the input
+    leaves the training distribution (``reference["shift"]``); a checkpoint without one is
+    watched on its uncertainty (``reference["uncertainty"]``), as before. ``signal`` names it.
+
     Args:
-        reference (dict, optional): :func:`curve_core.drift.summarise` of the reference
-            uncertainties (the checkpoint's ``reference["uncertainty"]``).
+        reference (dict, optional): :func:`curve_core.drift.summarise` of the watched signal on
+            the reference (the checkpoint's ``reference["shift"]`` or ``["uncertainty"]``).
         metrics (ServiceMetrics): where the gauges live.
         window (int): recent answers kept (default in settings: 500).
         min_samples (int): answers needed before drift is evaluated.
@@ -72,7 +76,9 @@ class DriftMonitor:
         refresh_every: int = 25,
         probability_reference: dict[str, Any] | None = None,
         mean_threshold: float = MeanRule.threshold,
+        signal: str = "uncertainty",
     ) -> None:
+        self.signal = signal
         if reference is None:
             probability_reference = None  # an old checkpoint: nothing is monitored
         tests = 1 + (probability_reference is not None)
@@ -109,7 +115,7 @@ class DriftMonitor:
         self.last: DriftTest | None = None
         self.last_probability: MeanTest | None = None
         if reference is None:
-            log.warning("checkpoint has no uncertainty reference; drift is not monitored")
+            log.warning("checkpoint has no %s reference; drift is not monitored", signal)
 
     @classmethod
     def from_settings(
@@ -118,6 +124,7 @@ class DriftMonitor:
         metrics: ServiceMetrics,
         settings: Settings,
         probability_reference: dict[str, Any] | None = None,
+        signal: str = "uncertainty",
     ) -> DriftMonitor:
         """A monitor with the ``CURVE_DRIFT_*`` settings."""
         return cls(
@@ -132,17 +139,19 @@ class DriftMonitor:
             alpha=settings.drift_alpha,
             probability_reference=probability_reference,
             mean_threshold=settings.drift_mean_threshold,
+            signal=signal,
         )
 
     @classmethod
     def from_checkpoint(
         cls, reference: dict[str, Any] | None, metrics: ServiceMetrics, settings: Settings
     ) -> DriftMonitor:
-        """:meth:`from_settings` on a checkpoint's whole ``reference`` block (its
-        ``uncertainty`` and ``collision_probability`` summaries)."""
+        """:meth:`from_settings` on a checkpoint's whole ``reference`` block: its ``shift``
+        summary (else ``uncertainty``) and its ``collision_probability`` summary."""
         block = reference or {}
+        signal = "shift" if "shift" in block else "uncertainty"
         return cls.from_settings(
-            block.get("uncertainty"), metrics, settings, block.get("collision_probability")
+            block.get(signal), metrics, settings, block.get("collision_probability"), signal
         )
 
     @property
@@ -164,12 +173,18 @@ class DriftMonitor:
         probability = self.last_probability is not None and self.last_probability.detected
         return uncertainty or probability
 
-    def observe(self, uncertainty: float, probability: float | None = None) -> None:
-        """Add one prediction's uncertainty and collision probability (the gauges follow
-        every ``refresh_every`` answers)."""
+    def observe(
+        self, uncertainty: float, probability: float | None = None, shift: float | None = None
+    ) -> None:
+        """Add one prediction's uncertainty, collision probability and shift score (the
+        watched one of the first and the last goes to the first test; the gauges follow every
+        ``refresh_every`` answers)."""
         if self.window is None:
             return
-        self.window.append(uncertainty)
+        value = shift if self.signal == "shift" else uncertainty
+        if value is None:
+            return
+        self.window.append(value)
         if self.probability_window is not None and probability is not None:
             self.probability_window.append(probability)
         self._unrefreshed += 1
@@ -187,9 +202,10 @@ class DriftMonitor:
         self.last, self.last_probability = test, mean
         if self.detected != was:
             log.warning(
-                "output drift %s over %d predictions (uncertainty psi %.3f, limit %.3f; ks "
+                "output drift %s over %d predictions (%s psi %.3f, limit %.3f; ks "
                 "%.3f, limit %.3f; probability mean shift %s)",
                 "detected" if self.detected else "cleared",
+                self.signal,
                 test.n,
                 test.psi,
                 test.psi_limit,

@@ -110,9 +110,6 @@ class Engine:
     def retry_after_s(self) -> int:
         return self.worker.limits.retry_after_s
 
-    def is_uncertain(self, uncertainty: float) -> bool:
-        return self.runner.is_uncertain(uncertainty)
-
     # ------------------------------------------------------------------ work
     def prepare(self, frame: FrameBoxes | Frame) -> PreparedFrame:
         """Check a frame against the limits, clip its boxes, compute features and nodes."""

@@ -84,7 +84,8 @@ class ServiceMetrics:
         )
         self.drift = Gauge(
             "curve_uncertainty_drift",
-            "Distance of the recent uncertainties to the checkpoint's reference distribution.",
+            "Distance of the recent shift scores (uncertainties for a checkpoint without a shift "
+            "density) and probabilities to the checkpoint's reference distribution.",
             ["statistic"],
             registry=r,
         )

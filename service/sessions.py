@@ -26,6 +26,7 @@ class WindowPrediction:
     frames: tuple[GraphFrame, ...]
     collision_probability: float
     uncertainty: float
+    shift_score: float | None
     uncertain: bool
 
     @property
@@ -113,7 +114,7 @@ async def post_frame(
                 engine.window,
                 probability=result.probability,
                 uncertainty=result.uncertainty,
-                uncertain=engine.is_uncertain(result.uncertainty),
+                uncertain=result.uncertain,
                 now=store.now(),
             )
             # A started write is let finish: a network store may apply a put it was interrupted
@@ -130,7 +131,8 @@ async def post_frame(
         frames=prediction_state.frames,
         collision_probability=result.probability,
         uncertainty=result.uncertainty,
-        uncertain=prediction_state.uncertain,
+        shift_score=result.shift_score,
+        uncertain=result.uncertain,
     )
 
 
@@ -153,5 +155,6 @@ async def predict_window(
         frames=tuple(_graph_frame(p, result, k) for k, p in enumerate(prepared)),
         collision_probability=result.probability,
         uncertainty=result.uncertainty,
-        uncertain=engine.is_uncertain(result.uncertainty),
+        shift_score=result.shift_score,
+        uncertain=result.uncertain,
     )

@@ -15,9 +15,11 @@ from curve_core.cli import build_parser, discover
 ROOT = Path(__file__).resolve().parents[1]
 COMMANDS = {
     "serve", "train", "evaluate", "report", "diagnose", "plot", "replay", "loadtest", "sim",
-    "bench", "openapi", "reference",
+    "bench", "openapi", "reference", "posthoc",
 }  # fmt: skip
-LAB_COMMANDS = {"train", "evaluate", "report", "diagnose", "plot", "sim", "bench", "reference"}
+LAB_COMMANDS = {
+    "train", "evaluate", "report", "diagnose", "plot", "sim", "bench", "reference", "posthoc",
+}  # fmt: skip
 
 
 def _python(code: str) -> str:

@@ -35,6 +35,7 @@ async def post_frame(
         window=WindowInfo(capacity=WINDOW, frames=held, complete=held == WINDOW),
         collision_probability=0.5,
         uncertainty=0.25,
+        shift_score=1.0,
         uncertain=False,
         graph=None,
         model=ModelRef(name="echo", version="0"),

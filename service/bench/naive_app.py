@@ -55,6 +55,7 @@ def post_frame(
         window=WindowInfo(capacity=config.window, frames=held, complete=held == config.window),
         collision_probability=float(output.prediction.probability[0]),
         uncertainty=float(output.prediction.uncertainty[0]),
+        shift_score=None if output.prediction.shift is None else float(output.prediction.shift[0]),
         uncertain=False,
         graph=None,
         model=ModelRef(name=checkpoint.name, version=checkpoint.version),

@@ -39,4 +39,4 @@ class PredictionMonitor:
             self.metrics.graph_edges.observe(len(edges))
         self.metrics.uncertainty.observe(result.uncertainty)
         self.metrics.probability.observe(result.probability)
-        self.drift.observe(result.uncertainty, result.probability)
+        self.drift.observe(result.uncertainty, result.probability, result.shift_score)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -13,6 +12,7 @@ import torch
 from curve_core.batching import pad_features
 from curve_core.checkpoint import Checkpoint
 from curve_core.graph import edge_blocks
+from curve_core.uncertain import UncertainRule
 
 
 @dataclass(frozen=True)
@@ -23,6 +23,8 @@ class JobResult:
     edges: tuple[np.ndarray, ...]  # F blocks (E_f,)
     probability: float
     uncertainty: float
+    shift_score: float | None  # None: the checkpoint has no shift density
+    uncertain: bool  # curve_core.uncertain.UncertainRule of the checkpoint
 
 
 Job = tuple[Sequence[np.ndarray], np.ndarray]
@@ -41,16 +43,12 @@ class ModelRunner:
         self.model = checkpoint.model.eval()
         self.config = checkpoint.config
         self.reference: dict[str, Any] | None = checkpoint.meta.get("reference")
-        threshold = (self.reference or {}).get("uncertainty_threshold")
-        self.uncertainty_threshold = math.inf if threshold is None else float(threshold)
+        self.uncertain_rule = UncertainRule.from_reference(self.reference)
 
     @property
     def window(self) -> int:
         """T: frames per rolling window."""
         return self.config.window
-
-    def is_uncertain(self, uncertainty: float) -> bool:
-        return uncertainty > self.uncertainty_threshold
 
     @torch.inference_mode()
     def compute(self, jobs: Sequence[Job]) -> list[JobResult]:
@@ -77,9 +75,11 @@ class ModelRunner:
         for b, w in enumerate(windows):
             batch[b, : len(w)], frame_mask[b, : len(w)] = w, True
         pred = self.model.temporal(torch.from_numpy(batch), torch.from_numpy(frame_mask))
+        shifts = [None] * len(jobs) if pred.shift is None else pred.shift.tolist()
+        rule = self.uncertain_rule
         return [
-            JobResult(embeddings[s:e].copy(), tuple(edges[s:e]), float(p), float(u))
-            for (s, e), p, u in zip(
-                spans, pred.probability.tolist(), pred.uncertainty.tolist(), strict=True
+            JobResult(embeddings[s:e].copy(), tuple(edges[s:e]), p, u, z, rule.flags(p, u, z))
+            for (s, e), p, u, z in zip(
+                spans, pred.probability.tolist(), pred.uncertainty.tolist(), shifts, strict=True
             )
         ]

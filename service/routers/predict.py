@@ -28,6 +28,7 @@ async def predict(
     return PredictResponse(
         collision_probability=result.collision_probability,
         uncertainty=result.uncertainty,
+        shift_score=result.shift_score,
         uncertain=result.uncertain,
         window=window_info(len(result.frames), engine.window),
         frames=[frame_graph(f, engine.config.anchors) for f in result.frames],

@@ -57,6 +57,7 @@ async def post_frame(
         window=window_info(len(prediction.frames), engine.window),
         collision_probability=prediction.collision_probability,
         uncertainty=prediction.uncertainty,
+        shift_score=prediction.shift_score,
         uncertain=prediction.uncertain,
         graph=frame_graph(prediction.last, engine.config.anchors) if include_graph else None,
         model=ModelRef(name=engine.name, version=engine.version),

@@ -13,7 +13,14 @@ from service.schemas.common import (
     Schema,
     WindowInfo,
 )
-from service.schemas.sessions import EXAMPLE_GRAPH, EXAMPLE_MODEL
+from service.schemas.sessions import (
+    EXAMPLE_GRAPH,
+    EXAMPLE_MODEL,
+    PROBABILITY,
+    SHIFT_SCORE,
+    UNCERTAIN,
+    UNCERTAINTY,
+)
 
 
 class PredictRequest(Schema):
@@ -29,8 +36,9 @@ class PredictResponse(Schema):
         json_schema_extra={
             "examples": [
                 {
-                    "collision_probability": 0.12,
+                    "collision_probability": 0.04,
                     "uncertainty": 0.35,
+                    "shift_score": 0.82,
                     "uncertain": False,
                     "window": {"capacity": 10, "frames": 1, "complete": False},
                     "frames": [EXAMPLE_GRAPH],
@@ -41,9 +49,10 @@ class PredictResponse(Schema):
         }
     )
 
-    collision_probability: float = Field(ge=0, le=1)
-    uncertainty: float = Field(ge=0)
-    uncertain: bool
+    collision_probability: float = Field(ge=0, le=1, description=PROBABILITY)
+    uncertainty: float = Field(ge=0, description=UNCERTAINTY)
+    shift_score: float | None = Field(ge=0, description=SHIFT_SCORE)
+    uncertain: bool = Field(description=UNCERTAIN)
     window: WindowInfo
     frames: list[FrameGraph]
     stats: GraphStats

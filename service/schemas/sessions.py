@@ -31,7 +31,21 @@ EXAMPLE_GRAPH = {
     "edges": [{"source": 4, "target": 0, "type": 3, "score": 0.93, "sigma": 0.41, "weight": 0.62}],
 }
 EXAMPLE_WINDOW = {"capacity": 10, "frames": 1, "complete": False}
-EXAMPLE_MODEL = {"name": "curve", "version": "1.0.0"}
+EXAMPLE_MODEL = {"name": "curve", "version": "3.0.0"}
+PROBABILITY = (
+    "calibrated probability that the window leads to ego contact, at the source domain's "
+    "base rate (the model card states it)"
+)
+UNCERTAINTY = "aleatoric: mean over classes of exp(logvar / 2) of the logit head"
+SHIFT_SCORE = (
+    "how far the window's frame embeddings lie from the training distribution (mean "
+    "Mahalanobis distance per dimension; about 1 on source-like scenes); null for a "
+    "checkpoint without a shift density. The drift monitor watches it."
+)
+UNCERTAIN = (
+    "the expected error rate min(p, 1 - p) exceeds the checkpoint's stated level, or the "
+    "shift score exceeds the source reference's 99th percentile"
+)
 
 
 class FrameResponse(Schema):
@@ -42,8 +56,9 @@ class FrameResponse(Schema):
                     "session_id": "car-42",
                     "frame_index": 0,
                     "window": EXAMPLE_WINDOW,
-                    "collision_probability": 0.12,
+                    "collision_probability": 0.04,
                     "uncertainty": 0.35,
+                    "shift_score": 0.82,
                     "uncertain": False,
                     "graph": EXAMPLE_GRAPH,
                     "model": EXAMPLE_MODEL,
@@ -55,9 +70,10 @@ class FrameResponse(Schema):
     session_id: str
     frame_index: int
     window: WindowInfo
-    collision_probability: float = Field(ge=0, le=1)
-    uncertainty: float = Field(ge=0, description="mean over classes of exp(logvar / 2)")
-    uncertain: bool = Field(description="uncertainty above the checkpoint's reference threshold")
+    collision_probability: float = Field(ge=0, le=1, description=PROBABILITY)
+    uncertainty: float = Field(ge=0, description=UNCERTAINTY)
+    shift_score: float | None = Field(ge=0, description=SHIFT_SCORE)
+    uncertain: bool = Field(description=UNCERTAIN)
     graph: FrameGraph | None = Field(
         description="this frame's graph; null with include_graph=false"
     )
