@@ -1,18 +1,24 @@
 """API keys as tenants: who a request is, decided before its body is read.
 
-Each key is a tenant, ``name=key`` or a bare ``key`` (named ``tenant-<k>`` by its position), from
-``CURVE_API_KEYS`` (comma-separated) and ``CURVE_API_KEY_FILE`` (one a line), merged; a duplicate
-key or name, or a key file that cannot be read, stops start-up (:class:`KeyConfigError`, whose
-message names where the entry is, never the key). The first ``=`` of an entry ends its name, so a
-key that holds a ``=`` (base64 padding) must be named. Only the keys' sha256 digests are kept, and a
-token is compared with every one of them by :func:`hmac.compare_digest`: equal lengths, so the
-comparison takes the same time whichever key, if any, it matches.
+Each key is a tenant, ``name=key`` or a bare ``key``, from ``CURVE_API_KEYS`` (comma-separated) and
+``CURVE_API_KEY_FILE`` (one a line), merged; a duplicate key or name, or a key file that cannot be
+read, stops start-up (:class:`KeyConfigError`, whose message names where the entry is, never the
+key). The first ``=`` of an entry ends its name, so a key that holds a ``=`` (base64 padding) must
+be named. A bare key's tenant is named after its digest (``sha256:`` and 16 hex digits), never
+after its place in a list: replicas sharing one session store with different key lists (a key
+being added or revoked on some of them) still give one key one tenant, and never give two keys
+the same one. Only the keys' sha256 digests are kept, and a token is compared with every one of
+them by :func:`hmac.compare_digest`: equal lengths, so the comparison takes the same time whichever
+key, if any, it matches.
 
 :class:`ApiKeyMiddleware` identifies the tenant of every request to a protected path from
 ``X-API-Key: <key>`` or ``Authorization: Bearer <key>`` and answers 401 (with ``WWW-Authenticate``,
 RFC 6750) to a missing or unknown key before the app parses anything. The protected paths are
 ``/v1/`` and ``/v2/models`` always, the docs with ``CURVE_PROTECT_DOCS`` (default on) and
-``/metrics`` with ``CURVE_PROTECT_METRICS`` (default off): see :func:`protected_prefixes`. The
+``/metrics`` with ``CURVE_PROTECT_METRICS`` (default off): see :func:`protected_prefixes`. A request
+to them that carries more than one credential (two ``X-API-Key`` headers, two ``Authorization``
+headers, or ``X-API-Key`` with a Bearer ``Authorization``) is 400 ``bad-request`` (RFC 6750
+``invalid_request``): a proxy in front may read another one than this service would. The
 tenant then namespaces the session store (:class:`service.store.base.TenantStore`), so no code
 path reaches another tenant's sessions. Without keys, every request is the ``default`` tenant and
 nothing is protected.
@@ -30,7 +36,7 @@ from pathlib import Path
 
 from starlette.types import ASGIApp, Receive, Scope, Send
 
-from service.errors import UNAUTHORIZED, problem_response
+from service.errors import BAD_REQUEST, UNAUTHORIZED, problem_response
 from service.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -41,6 +47,10 @@ DOCS_PREFIXES = ("/docs", "/redoc", "/openapi.json")  # /docs/oauth2-redirect in
 METRICS_PREFIXES = ("/metrics",)
 # A tenant name prefixes its store keys (``<tenant>/<id>``): the session-id alphabet, no ``/``.
 TENANT_NAME = re.compile(r"[A-Za-z0-9._:-]{1,64}")
+# A bare key's tenant: this prefix and the first hex digits of its sha256 (64 bits: two of a few
+# thousand keys share them with odds below 1e-12, and start-up refuses it if they ever do).
+DERIVED_PREFIX = "sha256:"
+DERIVED_HEX_DIGITS = 16
 
 
 class KeyConfigError(ValueError):
@@ -51,15 +61,24 @@ def _digest(key: bytes) -> bytes:
     return hashlib.sha256(key).digest()
 
 
-def _split(entry: str, k: int, where: str) -> tuple[str, str]:
+def derived_name(key: str) -> str:
+    """The tenant of a bare key: a property of the key itself, the same on every replica."""
+    return DERIVED_PREFIX + hashlib.sha256(key.encode()).hexdigest()[:DERIVED_HEX_DIGITS]
+
+
+def _split(entry: str, where: str) -> tuple[str, str]:
     """``(name, key)`` of one entry: ``name=key`` (the first ``=`` separates) or a bare key."""
     name, sep, key = (part.strip() for part in entry.partition("="))
     if not sep:
-        name, key = f"tenant-{k}", name
+        name, key = "", name
     if not key:
         raise KeyConfigError(f"{where}: the key is empty")
+    if not sep:
+        return derived_name(key), key
     if not TENANT_NAME.fullmatch(name):
         raise KeyConfigError(f"{where}: a tenant name is 1-64 characters of [A-Za-z0-9._:-]")
+    if name.startswith(DERIVED_PREFIX):  # else a name could claim a bare key's tenant
+        raise KeyConfigError(f"{where}: names starting with {DERIVED_PREFIX!r} are for bare keys")
     return name, key
 
 
@@ -102,8 +121,8 @@ class Tenants:
         keys: list[tuple[bytes, str]] = []
         key_at: dict[bytes, str] = {}
         name_at: dict[str, str] = {}
-        for k, (entry, here) in enumerate(zip(entries, where, strict=True)):
-            name, key = _split(entry, k, here)
+        for entry, here in zip(entries, where, strict=True):
+            name, key = _split(entry, here)
             digest = _digest(key.encode())
             if digest in key_at:
                 raise KeyConfigError(f"{here}: the same key as {key_at[digest]}")
@@ -120,8 +139,11 @@ class Tenants:
         if settings.api_key_file is not None:
             sourced += read_key_file(settings.api_key_file)
         tenants = cls.parse([e for _, e in sourced], [w for w, _ in sourced])
-        if tenants.enabled:
-            log.info("API keys on: %d tenants (%s)", len(tenants.keys), ", ".join(tenants.names))
+        if tenants.enabled:  # a bare key's name is not logged: it is a piece of its digest
+            shown = [n for n in tenants.names if not n.startswith(DERIVED_PREFIX)]
+            if unnamed := len(tenants.keys) - len(shown):
+                shown.append(f"{unnamed} unnamed")
+            log.info("API keys on: %d tenants (%s)", len(tenants.keys), ", ".join(shown))
         return tenants
 
     @property
@@ -178,13 +200,26 @@ class AccessPolicy:
         return path.startswith(self.protected)
 
 
+class AmbiguousCredentials(ValueError):
+    """A request carries more than one credential: which one counts depends on who reads it."""
+
+
 def _token(scope: Scope) -> bytes | None:
-    """The key a request sent, as sent (bytes: a non-ASCII key compares as its UTF-8)."""
-    headers = dict(scope.get("headers") or [])
-    if (key := headers.get(b"x-api-key")) is not None:
-        return key.strip()
-    scheme, _, credentials = headers.get(b"authorization", b"").partition(b" ")
-    return credentials.strip() if scheme.lower() == b"bearer" else None
+    """The key a request sent, as sent (bytes: a non-ASCII key compares as its UTF-8).
+
+    Raises:
+        AmbiguousCredentials: two ``X-API-Key``, two ``Authorization``, or ``X-API-Key`` with
+            a Bearer ``Authorization`` (another scheme, for a proxy, is not a credential here).
+    """
+    keys = [v for n, v in scope.get("headers") or [] if n == b"x-api-key"]
+    authorizations = [v for n, v in scope.get("headers") or [] if n == b"authorization"]
+    if len(keys) > 1 or len(authorizations) > 1:
+        raise AmbiguousCredentials("more than one X-API-Key or Authorization header")
+    scheme, _, credentials = (authorizations[0] if authorizations else b"").partition(b" ")
+    bearer = credentials.strip() if scheme.lower() == b"bearer" else None
+    if keys and bearer is not None:
+        raise AmbiguousCredentials("both X-API-Key and Authorization: Bearer")
+    return keys[0].strip() if keys else bearer
 
 
 class ApiKeyMiddleware:
@@ -198,9 +233,15 @@ class ApiKeyMiddleware:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        token = _token(scope)
-        tenant = self.policy.tenants.identify(token)
         path = scope.get("path", "")
+        try:
+            token = _token(scope)
+        except AmbiguousCredentials as exc:
+            if self.policy.tenants.enabled and self.policy.needs_key(path):
+                await _ambiguous(path, str(exc))(scope, receive, send)
+                return
+            token = None  # no key is needed here: the credentials are not read at all
+        tenant = self.policy.tenants.identify(token)
         if tenant is None and self.policy.needs_key(path):
             await _unauthorized(path, bool(token))(scope, receive, send)
             return
@@ -216,3 +257,9 @@ def _unauthorized(path: str, sent: bool) -> ASGIApp:
         else "send an API key as 'X-API-Key: <key>' or 'Authorization: Bearer <key>'"
     )
     return problem_response(UNAUTHORIZED, detail, path, headers={"WWW-Authenticate": challenge})
+
+
+def _ambiguous(path: str, reason: str) -> ASGIApp:
+    challenge = 'Bearer realm="curve", error="invalid_request"'
+    detail = f"send one API key, in one header ({reason} given)"
+    return problem_response(BAD_REQUEST, detail, path, headers={"WWW-Authenticate": challenge})

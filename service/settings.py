@@ -45,10 +45,11 @@ class Settings(BaseSettings):
     )
     api_keys: Annotated[tuple[str, ...], NoDecode] = Field(
         (),
-        description="comma-separated keys, each a tenant (`name=key`, or a bare key named "
-        "`tenant-<k>`); when set, `/v1/*` and `/v2/models/*` need `X-API-Key: <key>` or "
-        "`Authorization: Bearer <key>` (401 without or wrong, before the body is read), and "
-        "each tenant sees only its own sessions; unset: no authentication",
+        description="comma-separated keys, each a tenant (`name=key`, or a bare key, whose "
+        "tenant is named `sha256:` and 16 hex digits of its digest, the same on every replica "
+        "whatever the list); when set, `/v1/*` and `/v2/models/*` need one `X-API-Key: <key>` "
+        "or `Authorization: Bearer <key>` (401 without or wrong, 400 with two, before the body "
+        "is read), and each tenant sees only its own sessions; unset: no authentication",
     )
 
     # --- sessions ----------------------------------------------------------------------------

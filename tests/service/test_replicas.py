@@ -208,6 +208,41 @@ def test_a_replica_restarted_mid_session_loses_nothing_acknowledged(
     assert session(b, "restarted").json()["last_frame_index"] == len(FRAMES) - 1
 
 
+@pytest.mark.slow
+def test_replicas_with_different_key_lists_keep_every_tenant_to_itself(
+    checkpoint_path: Path, store: RedisServer
+) -> None:
+    """A key revoked on one replica only (B lacks kOne): kTwo, second in A's list and first in
+    B's, is one tenant on both, and never reaches kOne's sessions."""
+    a = Replica(checkpoint_path, CURVE_SESSION_STORE=store.url, CURVE_API_KEYS="kOne,kTwo")
+    b = Replica(checkpoint_path, CURVE_SESSION_STORE=store.url, CURVE_API_KEYS="kTwo")
+    one, two = {"X-API-Key": "kOne"}, {"X-API-Key": "kTwo"}
+    try:
+        for replica in (a, b):
+            replica.start()
+        for replica in (a, b):
+            replica.wait_ready()
+        with httpx.Client(timeout=30) as http:
+
+            def status(method: str, url: str, path: str, key: dict[str, str]) -> int:
+                body = FRAMES[0] if method == "POST" else None
+                return http.request(method, url + path, json=body, headers=key).status_code
+
+            assert status("POST", a.url, "/v1/sessions/s/frames", one) == 200
+            for method, path in (("GET", ""), ("GET", "/graph"), ("DELETE", "")):
+                assert status(method, b.url, "/v1/sessions/s" + path, two) == 404, method
+                assert status(method, a.url, "/v1/sessions/s" + path, two) == 404, method
+            assert status("GET", b.url, "/v1/sessions/s", one) == 401  # revoked on B
+            assert status("GET", a.url, "/v1/sessions/s", one) == 200  # kOne's, untouched
+            # kTwo's own session is kTwo's on both replicas, and still not kOne's.
+            assert status("POST", b.url, "/v1/sessions/t/frames", two) == 200
+            assert status("GET", a.url, "/v1/sessions/t", two) == 200
+            assert status("GET", a.url, "/v1/sessions/t", one) == 404
+    finally:
+        for replica in (a, b):
+            assert replica.stop() in (None, 0, -signal.SIGTERM)
+
+
 # ----------------------------------------------------------------------- several workers
 def _stat(pid: int | str) -> list[str] | None:
     """``/proc/<pid>/stat`` after the command name (state, ppid, ...); None once gone."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import hashlib
 import logging
 from pathlib import Path
 
@@ -54,13 +55,55 @@ def test_keys_from_a_file_and_the_environment_are_merged(make_client, tmp_path: 
 
 def test_only_digests_of_the_keys_are_kept() -> None:
     tenants = Tenants.parse(["one=the-secret-key", "other-secret"])
-    assert tenants.names == ("one", "tenant-1")
+    other = "sha256:" + hashlib.sha256(b"other-secret").hexdigest()[:16]
+    assert tenants.names == ("one", other)
     assert all(len(digest) == 32 for digest, _ in tenants.keys)
     held = repr(tenants).encode() + b"".join(d for d, _ in tenants.keys)
     assert b"the-secret-key" not in held and b"other-secret" not in held
     assert tenants.identify(b"the-secret-key") == "one"
-    assert tenants.identify(b"other-secret") == "tenant-1"
+    assert tenants.identify(b"other-secret") == other
     assert tenants.identify(b"the-secret-ke") is None and tenants.identify(b"") is None
+
+
+def test_a_bare_keys_tenant_is_its_own_whatever_its_place_in_the_list() -> None:
+    """Replicas with different lists (a key being revoked on some) agree on every key's tenant,
+    and never give one key's tenant to another."""
+    a = Tenants.parse(["kOne", "kTwo", "named=kThree"])
+    b = Tenants.parse(["kTwo"])
+    c = Tenants.parse(["named=kThree", "kTwo", "kOne"])
+    assert a.identify(b"kTwo") == b.identify(b"kTwo") == c.identify(b"kTwo")
+    assert a.identify(b"kOne") == c.identify(b"kOne") != a.identify(b"kTwo")
+    assert b.identify(b"kOne") is None
+    assert a.identify(b"kThree") == c.identify(b"kThree") == "named"
+
+
+def test_duplicate_credentials_are_400_before_anything_is_read(make_client) -> None:
+    client = make_client(api_keys=("one=key-one", "key-two"))
+    ambiguous = {
+        "two X-API-Key": [("X-API-Key", "key-two"), ("X-API-Key", "key-one")],
+        "the same key twice": [("X-API-Key", "key-one"), ("X-API-Key", "key-one")],
+        "two Authorization": [("Authorization", "Bearer key-one"), ("Authorization", "Bearer x")],
+        "X-API-Key and Bearer": [("X-API-Key", "key-one"), ("Authorization", "Bearer key-one")],
+    }
+    for case, headers in ambiguous.items():
+        for method, path in (("POST", "/v1/sessions/dup/frames"), ("GET", "/v2/models/curve")):
+            response = client.request(method, path, json=frame(0), headers=headers)
+            assert response.status_code == 400, (case, path, response.text)
+            assert response.headers["content-type"] == "application/problem+json"
+            assert response.json()["type"] == "urn:curve:problem:bad-request"
+            challenge = response.headers["www-authenticate"]
+            assert challenge == 'Bearer realm="curve", error="invalid_request"', case
+    assert client.get("/v1/sessions/dup", headers=ONE).status_code == 404  # nothing was created
+    # One key, and a scheme that is not ours (a proxy's own), is one credential.
+    other_scheme = [("X-API-Key", "key-one"), ("Authorization", "Basic cHJveHk6cGFzcw==")]
+    assert client.get("/v1/model", headers=other_scheme).status_code == 200
+    # Open paths need no key, so their headers are not read.
+    assert client.get("/health/ready", headers=ambiguous["two X-API-Key"]).status_code == 200
+
+
+def test_without_keys_duplicate_headers_mean_nothing(client) -> None:
+    headers = [("X-API-Key", "a"), ("X-API-Key", "b")]
+    assert client.get("/v1/model", headers=headers).status_code == 200
 
 
 def test_a_non_ascii_key_matches_its_utf8_bytes(make_client) -> None:
@@ -76,7 +119,7 @@ def test_a_non_ascii_key_matches_its_utf8_bytes(make_client) -> None:
         (("one=s3cret-a",), "two=s3cret-a\n", "keys.txt line 1: the same key as CURVE_API_KEYS"),
         ((), "s3cret-a\n# c\ns3cret-a\n", "keys.txt line 3: the same key as CURVE_API_KEY_FILE"),
         (("one=s3cret-a",), "one=s3cret-b\n", "line 1: the same tenant name as CURVE_API_KEYS"),
-        (("s3cret-a",), "\ntenant-0=s3cret-b\n", "line 2: the same tenant name as CURVE_API_KEYS"),
+        ((), "\nsha256:0123=s3cret-b\n", "line 2: names starting with 'sha256:' are for bare"),
         ((), "a/b=s3cret-a\n", "line 1: a tenant name is 1-64 characters"),
         ((), "empty=\n", "line 1: the key is empty"),
         (("s3cret-a",), "# only a comment\n\n", "no keys in it"),
@@ -101,12 +144,13 @@ def test_an_unreadable_key_file_stops_startup(make_settings, tmp_path: Path) -> 
 
 def test_keys_are_never_logged(make_client, tmp_path: Path, caplog) -> None:
     caplog.set_level(logging.DEBUG)
-    path = key_file(tmp_path, "two=s3cret-two\n")
+    path = key_file(tmp_path, "two=s3cret-two\ns3cret-bare\n")
     client = make_client(api_keys=("one=s3cret-one",), api_key_file=path)
     client.get("/v1/model", headers={"X-API-Key": "s3cret-one"})
     client.get("/v1/model", headers={"X-API-Key": "s3cret-wrong"})
-    assert "2 tenants (one, two)" in caplog.text
+    assert "3 tenants (one, two, 1 unnamed)" in caplog.text
     assert "s3cret" not in caplog.text
+    assert hashlib.sha256(b"s3cret-bare").hexdigest()[:8] not in caplog.text  # nor its digest
 
 
 def test_tenant_settings_from_the_environment(monkeypatch, tmp_path: Path) -> None:
