@@ -8,12 +8,23 @@ from __future__ import annotations
 
 import argparse
 import logging
+from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from curve_core.cli.command import Command
+from curve_core.cli.command import Command, CommandError
 from curve_core.cli.dataclass_flags import add_fields, from_args
 
+if TYPE_CHECKING:
+    from curve_lab.experiments import ProtocolSizes
+
 log = logging.getLogger(__name__)
+
+# Both `train` and `evaluate` default to the service's protocol, so that one command's runs
+# compare with the other's without a flag.
+DEFAULT_PROTOCOL = "windows"
+# What the lab's commands import: metrics (scikit-learn) and progress bars (tqdm).
+LAB = ("train",)
 
 SIZE_FIELDS = ("source", "shifted", "windows_per_episode", "data_seed")
 TRAIN_FIELDS = (
@@ -78,15 +89,44 @@ def _add_training(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _check_sizes(protocol: str, sizes: ProtocolSizes) -> None:
+    """Refuse sizes that leave a split empty before any data is generated."""
+    from curve_lab.experiments import split_indices, window_split_counts
+
+    def split_counts(source: int) -> tuple[int, ...]:
+        if protocol == "paper":
+            return tuple(len(part) for part in split_indices(source, 0))
+        return window_split_counts(replace(sizes, source=source))
+
+    counts = split_counts(sizes.source)
+    if min(counts) < 1:
+        least = next(n for n in range(1, 1000) if min(split_counts(n)) >= 1)
+        empty = [name for name, n in zip(("train", "val", "test"), counts, strict=True) if n < 1]
+        raise CommandError(
+            f"--source {sizes.source} leaves the {' and '.join(empty)} split empty (the "
+            f"source is split 7/1/2): use --source {least} or more"
+        )
+    for flag_name, value in (
+        ("--shifted", sizes.shifted),
+        ("--windows-per-episode", sizes.windows_per_episode),
+    ):
+        if value < 1:
+            raise CommandError(f"{flag_name} must be 1 or more, got {value}")
+
+
 def _sizes_and_train(args: argparse.Namespace) -> tuple[object, object]:
     import torch
 
     from curve_lab.experiments import ProtocolSizes
     from curve_lab.train import TrainConfig
 
+    sizes = from_args(ProtocolSizes, args, SIZE_FIELDS)
+    _check_sizes(args.protocol, sizes)
+    for flag_name in ("epochs", "batch_size"):
+        if getattr(args, flag_name) < 1:
+            raise CommandError(f"--{flag_name.replace('_', '-')} must be 1 or more")
     if args.threads:
         torch.set_num_threads(args.threads)
-    sizes = from_args(ProtocolSizes, args, SIZE_FIELDS)
     max_seconds = args.max_minutes * 60 if args.max_minutes else None
     return sizes, from_args(TrainConfig, args, TRAIN_FIELDS, max_seconds=max_seconds)
 
@@ -102,10 +142,8 @@ def _add_protocol(parser: argparse.ArgumentParser, default: str) -> None:
 
 # ---------------------------------------------------------------------------- train
 def _train_arguments(parser: argparse.ArgumentParser) -> None:
-    from curve_lab.pipeline import TrainJob
-
     parser.add_argument("--out", type=Path, required=True, help="checkpoint path (no suffix)")
-    _add_protocol(parser, TrainJob.protocol)
+    _add_protocol(parser, DEFAULT_PROTOCOL)
     parser.add_argument("--seed", type=int, default=0, help="model seed")
     parser.add_argument(
         "--dota",
@@ -132,7 +170,7 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
-train = Command("train", "train CURVE and write a checkpoint", _train_arguments, _train)
+train = Command("train", "train CURVE and write a checkpoint", _train_arguments, _train, LAB)
 
 
 # ---------------------------------------------------------------------------- evaluate
@@ -141,7 +179,7 @@ def _evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     from curve_lab.pipeline import EvaluateJob
 
     parser.add_argument("--out", type=Path, required=True, help="folder for evaluation.{json,md}")
-    _add_protocol(parser, EvaluateJob.protocol)
+    _add_protocol(parser, DEFAULT_PROTOCOL)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="model seeds")
     parser.add_argument(
         "--variants",
@@ -183,7 +221,11 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 evaluate = Command(
-    "evaluate", "train and evaluate variants over seeds: the tables", _evaluate_arguments, _evaluate
+    "evaluate",
+    "train and evaluate variants over seeds: the tables",
+    _evaluate_arguments,
+    _evaluate,
+    LAB,
 )
 
 
@@ -206,7 +248,7 @@ def _report(args: argparse.Namespace) -> int:
 
 
 report = Command(
-    "report", "merge evaluation.json files into one report", _report_arguments, _report
+    "report", "merge evaluation.json files into one report", _report_arguments, _report, LAB
 )
 
 
@@ -241,6 +283,7 @@ diagnose = Command(
     "cue counterfactuals and the shift decomposition on saved models, into a report",
     _diagnose_arguments,
     _diagnose,
+    LAB,
 )
 
 
@@ -259,12 +302,22 @@ def _plot_arguments(parser: argparse.ArgumentParser) -> None:
 def _plot(args: argparse.Namespace) -> int:
     from curve_lab.plots import plot_command
 
-    for path in plot_command(args.report, args.out, args.checkpoint):
+    written = plot_command(args.report, args.out, args.checkpoint)
+    if not written:
+        raise CommandError(
+            f"nothing to plot: {args.report} has no noise or adaptation table (evaluate with "
+            "--noise or --adaptation), and without --checkpoint there are no uncertainties; "
+            "pass --checkpoint CHECKPOINT for uncertainty.png"
+        )
+    for path in written:
         log.info("wrote %s", path)
     return 0
 
 
-plot = Command("plot", "PNG plots of an evaluation (needs the plot extra)", _plot_arguments, _plot)
+plot = Command(
+    "plot", "PNG plots of an evaluation", _plot_arguments, _plot,
+    (*LAB, "plot"),
+)  # fmt: skip
 
 
 # ---------------------------------------------------------------------------- sim
@@ -295,13 +348,16 @@ def _bench_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    import runpy
+    import importlib
     import sys
 
-    # Exactly `python -m <module> <flags>`, with the program name users typed.
+    module = importlib.import_module(BENCHES[args.benchmark])
+    # As `python -m <module> <flags>`, but named as typed: argparse takes its `usage: ...`
+    # program name from argv[0] (runpy would set it to the module's file name).
     sys.argv = [f"curve bench {args.benchmark}", *args.rest]
-    runpy.run_module(BENCHES[args.benchmark], run_name="__main__", alter_sys=True)
-    return 0
+    return int(module.main() or 0)
 
 
-bench = Command("bench", "benchmarks and diagnostics that print figures", _bench_arguments, _bench)
+bench = Command(
+    "bench", "benchmarks and diagnostics that print figures", _bench_arguments, _bench, LAB
+)

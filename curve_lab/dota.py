@@ -8,7 +8,7 @@ caller's concern, see the README's caveats).
 
 The directory is, in order of precedence: the ``directory`` argument, the ``CURVE_DOTA_DIR``
 environment variable, ``<repo root>/../shared/data/dota`` (the repo root is the parent of
-``curve_core/``).
+``curve_lab/``).
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ def default_directory() -> Path:
     env = os.environ.get(ENV_VAR)
     if env:
         return Path(env)
-    repo_root = Path(__file__).resolve().parents[2]
+    repo_root = Path(__file__).resolve().parents[1]
     return (repo_root / ".." / "shared" / "data" / "dota").resolve()
 
 

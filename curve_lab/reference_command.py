@@ -74,4 +74,5 @@ reference = Command(
     "recompute a checkpoint's drift reference by replaying validation episodes as sessions",
     _arguments,
     _run,
+    ("train",),
 )

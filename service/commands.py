@@ -30,16 +30,14 @@ def _serve_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    try:
-        from pydantic import ValidationError
+    # Without the serve extra, `curve` says which extra to install (Command.extras).
+    from pydantic import ValidationError
 
-        from service.auth import AccessPolicy, KeyConfigError
-        from service.main import create_app
-        from service.server import serve, serve_workers
-        from service.settings import Settings
-    except ImportError as exc:  # pragma: no cover - depends on the installed extras
-        log.error("serving needs the serve extra (pip install -e '.[serve]'): %s", exc)
-        return 2
+    from service.auth import AccessPolicy, KeyConfigError
+    from service.main import create_app
+    from service.server import serve, serve_workers
+    from service.settings import Settings
+
     given = {
         "host": args.host,
         "port": args.port,
@@ -79,7 +77,11 @@ def _setting_errors(exc: ValidationError) -> list[str]:
 
 
 serve = Command(
-    "serve", "serve the inference API (settings from CURVE_* variables)", _serve_arguments, _serve
+    "serve",
+    "serve the inference API (settings from CURVE_* variables)",
+    _serve_arguments,
+    _serve,
+    ("serve",),
 )
 
 
@@ -106,4 +108,5 @@ openapi = Command(
     "write the app's OpenAPI document (what /openapi.json serves)",
     _openapi_arguments,
     _openapi,
+    ("serve",),
 )

@@ -86,7 +86,7 @@ def test_every_flag_has_help_and_shows_its_default(name: str) -> None:
     parser = build_parser([name], discover())
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     command = sub.choices[name]
-    assert command.formatter_class is argparse.ArgumentDefaultsHelpFormatter
+    assert issubclass(command.formatter_class, argparse.ArgumentDefaultsHelpFormatter)
     for action in command._actions:
         if isinstance(action, argparse._HelpAction):
             continue

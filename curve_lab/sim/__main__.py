@@ -3,6 +3,7 @@
 import argparse
 import logging
 
+from curve_core.cli.command import CommandError
 from curve_lab.sim.cli import add_arguments, run
 
 if __name__ == "__main__":
@@ -13,4 +14,7 @@ if __name__ == "__main__":
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     add_arguments(cli)
-    raise SystemExit(run(cli.parse_args()))
+    try:
+        raise SystemExit(run(cli.parse_args()))
+    except CommandError as exc:  # one line naming the fix, status 2, as `curve sim` does
+        cli.error(str(exc))
