@@ -5,7 +5,9 @@ a vehicle's stream would). Closed loop: the next frame goes as soon as the answe
 Open loop (``rate``): frames are scheduled at a fixed total rate, spread over the sessions, and
 latency counts from the scheduled time, so a slow server cannot hide its queueing (no
 coordinated omission). One httpx process tops out near 500-600 requests/s on this machine, so
-the sessions are spread over ``processes`` client processes.
+the sessions are spread over ``processes`` client processes. Frames go through
+:class:`~curve_client.AsyncCurveClient`; a 429 or 503 counts as an error unless ``retries`` is
+set, and then its retries count in that frame's latency.
 
 The summary has throughput, latency quantiles, errors by status, the server's own view (the
 ``curve_http_request_duration_seconds`` histogram scraped before and after) and, given the
@@ -15,6 +17,7 @@ server's PIDs, its CPU seconds per frame read from ``/proc``.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import multiprocessing as mp
 import os
 import sys
@@ -26,6 +29,9 @@ from typing import Any
 import httpx
 import numpy as np
 
+from curve_client.client import AsyncCurveClient
+from curve_client.errors import ProblemError
+from curve_client.retry import RetryPolicy
 from curve_core.frame_json import synthetic_frame
 
 FRAMES_ROUTE = "/v1/sessions/{session_id}/frames"
@@ -43,6 +49,7 @@ class LoadConfig:
     processes: int = 2  # client processes
     include_graph: bool = False
     timeout_s: float = 30.0
+    retries: int = 0  # of a 429/503, after its Retry-After; 0: each one counts as an error
     seed: int = 0
     prefix: str = "load"  # session ids are f"{prefix}-{seed}-{k}"
 
@@ -58,7 +65,7 @@ class LoadResult:
 
 
 async def _session(
-    client: httpx.AsyncClient,
+    client: AsyncCurveClient,
     config: LoadConfig,
     session: int,
     start_at: float,
@@ -67,8 +74,6 @@ async def _session(
 ) -> None:
     rng = np.random.default_rng((config.seed, session))
     session_id = f"{config.prefix}-{config.seed}-{session}"
-    path = f"/v1/sessions/{session_id}/frames"
-    params = {} if config.include_graph else {"include_graph": "false"}
     bodies = [synthetic_frame(rng, i, config.detections) for i in range(config.frames)]
     period = config.sessions / config.rate if config.rate else 0.0
     for i, body in enumerate(bodies):
@@ -77,8 +82,10 @@ async def _session(
             await asyncio.sleep(max(0.0, scheduled - time.perf_counter()))
         sent = time.perf_counter()
         try:
-            response = await client.post(path, json=body, params=params)
-            status = str(response.status_code)
+            await client.post_frame(session_id, body)
+            status = "200"
+        except ProblemError as exc:
+            status = str(exc.status)
         except httpx.HTTPError as exc:
             status = type(exc).__name__
         done = time.perf_counter()
@@ -86,14 +93,21 @@ async def _session(
         out.statuses[status] += 1
         with progress.get_lock():
             progress.value += 1
-    await client.delete(f"/v1/sessions/{session_id}")
+    with contextlib.suppress(ProblemError, httpx.HTTPError):  # the load is measured: tidy up
+        await client.delete(session_id, missing_ok=True)
 
 
 async def _run_process(config: LoadConfig, sessions: list[int], progress: Any) -> LoadResult:
     out = LoadResult()
     limits = httpx.Limits(max_connections=len(sessions), max_keepalive_connections=len(sessions))
-    async with httpx.AsyncClient(
-        base_url=config.url, timeout=config.timeout_s, limits=limits
+    async with AsyncCurveClient(
+        config.url,
+        timeout=config.timeout_s,
+        include_graph=config.include_graph,
+        retry=RetryPolicy(attempts=config.retries + 1),
+        connect_retries=0,  # a refused connection is a failure of the server under load
+        limits=limits,
+        seed=config.seed,
     ) as client:
         # Open loop: sessions start spread over one period, not all at the same instant.
         start = time.perf_counter() + 0.05
