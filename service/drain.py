@@ -1,8 +1,10 @@
 """The process's shutdown state, shared by the serve command, readiness, sessions and middleware.
 
 On SIGTERM the serve command (:class:`service.server.DrainingServer`) calls :meth:`Drain.signal`
-at once, from the signal handler: from then on readiness answers 503 and a new session is
-refused with 503 + ``Retry-After``, while the frames of existing sessions are still served.
+at once, from the signal handler: from then on readiness answers 503, a new session is refused
+with 503 + ``Retry-After`` and every answer closes its connection (``Connection: close``, so
+keep-alive clients reconnect, through a load balancer that routes elsewhere once it knows), while
+the frames of existing sessions are still served.
 When uvicorn starts its shutdown (on the event loop, within 0.1 s) it calls :meth:`Drain.begin`:
 every request in flight, and any accepted later, must be answered by the drain deadline,
 ``CURVE_SHUTDOWN_GRACE_S`` after the signal. :class:`service.middleware.DrainMiddleware` holds
@@ -32,6 +34,10 @@ class Drain:
     def in_flight(self) -> int:
         """Requests being handled whose answer has not started (what the drain waits for)."""
         return len(self._cutoffs)
+
+    def since_signal(self) -> float:
+        """Seconds since :meth:`signal` (0 before it)."""
+        return 0.0 if self._signalled_at is None else time.monotonic() - self._signalled_at
 
     def signal(self) -> None:
         """Start draining now. Safe in a signal handler: it only sets plain attributes."""

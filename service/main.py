@@ -18,7 +18,12 @@ from service.drain import Drain
 from service.engine import Engine
 from service.errors import PROBLEM_MEDIA_TYPE, install_error_handlers
 from service.metrics import ServiceMetrics
-from service.middleware import BodyLimitMiddleware, DrainMiddleware, MetricsMiddleware
+from service.middleware import (
+    BodyLimitMiddleware,
+    ConcurrencyLimitMiddleware,
+    DrainMiddleware,
+    MetricsMiddleware,
+)
 from service.routers import API_ROUTERS, OPEN_ROUTERS
 from service.settings import Settings, get_settings
 from service.store import SessionStore, create_store
@@ -140,13 +145,20 @@ def create_app(
     app.state.engine = app.state.store = None
     app.state.drain = drain = Drain()  # begun by the serve command on SIGTERM
     install_error_handlers(app)
-    # Outermost first: metrics see every answer; the key is checked before the body is read.
+    # Innermost first (each one added wraps the ones before): the key is checked before the body
+    # is read; metrics see every answer but the concurrency limit's, which counts its own.
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     app.add_middleware(ApiKeyMiddleware, policy=AccessPolicy.from_settings(settings))
     app.add_middleware(
         DrainMiddleware, drain=drain, retry_after_s=settings.retry_after_s, metrics=metrics
     )
     app.add_middleware(MetricsMiddleware, metrics=metrics)
+    app.add_middleware(
+        ConcurrencyLimitMiddleware,
+        limit=settings.limit_concurrency,
+        retry_after_s=settings.retry_after_s,
+        metrics=metrics,
+    )
     for router in API_ROUTERS:
         app.include_router(router, dependencies=[Depends(api_key_schemes)])
     for router in OPEN_ROUTERS:

@@ -103,6 +103,12 @@ class ServiceMetrics:
             ["reason"],
             registry=r,
         )
+        self.connections_evicted = Counter(
+            "curve_connections_evicted",
+            "Connections closed while waiting for a request, the longest waiting first, to keep "
+            "open connections within CURVE_MAX_CONNECTIONS.",
+            registry=r,
+        )
         self.model_info = Info("curve_model", "The loaded checkpoint.", registry=r)
         self.queue_depth = Gauge(
             "curve_inference_queue_depth", "Inference jobs waiting for the worker.", registry=r

@@ -1,5 +1,5 @@
-"""Pure ASGI middleware: the request body (413, UTF-8 only, client disconnects), the drain's
-cut-off on shutdown, and HTTP latency metrics."""
+"""Pure ASGI middleware: the concurrency limit, the request body (413, UTF-8 only, client
+disconnects), the drain's cut-off on shutdown, and HTTP latency metrics."""
 
 from __future__ import annotations
 
@@ -11,7 +11,13 @@ from collections.abc import Callable
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service.drain import Drain
-from service.errors import BAD_REQUEST, PAYLOAD_TOO_LARGE, ShuttingDown, problem_response
+from service.errors import (
+    BAD_REQUEST,
+    CONCURRENCY_LIMIT,
+    PAYLOAD_TOO_LARGE,
+    ShuttingDown,
+    problem_response,
+)
 from service.metrics import ServiceMetrics
 
 log = logging.getLogger(__name__)
@@ -33,6 +39,51 @@ def _is_utf8(body: bytes) -> bool:
     except UnicodeDecodeError:
         return False
     return True
+
+
+# Probes that must answer however loaded the process is (the concurrency limit spares them).
+EXEMPT_PATHS = frozenset({"/health/live", "/v2/health/live"})
+CONNECTION_CLOSE = (b"connection", b"close")
+
+
+class ConcurrencyLimitMiddleware:
+    """Answer 503 ``concurrency-limit`` to a request past ``limit`` requests in flight.
+
+    Outermost, so it counts every request the app is handling, before its key is checked or its
+    body read: it bounds the bodies held in memory to ``limit`` times ``CURVE_MAX_BODY_BYTES``.
+    Open connections do not count (an idle one costs a descriptor, bounded by
+    ``CURVE_MAX_CONNECTIONS``), so a flood of idle connections cannot lock requests out.
+    Liveness is exempt: a busy process is alive, and its probe must not get it restarted.
+    """
+
+    def __init__(
+        self, app: ASGIApp, limit: int, retry_after_s: int, metrics: ServiceMetrics
+    ) -> None:
+        self.app, self.limit, self.retry_after_s, self.metrics = app, limit, retry_after_s, metrics
+        self.in_flight = 0
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or not self.limit or scope.get("path") in EXEMPT_PATHS:
+            await self.app(scope, receive, send)
+            return
+        if self.in_flight >= self.limit:
+            await self._reject(scope, receive, send)
+            return
+        self.in_flight += 1
+        try:
+            await self.app(scope, receive, send)
+        finally:
+            self.in_flight -= 1
+
+    async def _reject(self, scope: Scope, receive: Receive, send: Send) -> None:
+        self.metrics.rejected.labels(reason="concurrency_limit").inc()
+        response = problem_response(
+            CONCURRENCY_LIMIT,
+            f"more than {self.limit} requests in flight (CURVE_LIMIT_CONCURRENCY); retry",
+            scope.get("path", ""),
+            headers={"Retry-After": str(self.retry_after_s)},
+        )
+        await response(scope, receive, send)
 
 
 class BodyLimitMiddleware:
@@ -134,7 +185,8 @@ async def _cut_off_on_disconnect(
 
 
 class DrainMiddleware:
-    """Answer 503 ``shutting-down`` to a request still unanswered at the drain's deadline.
+    """Close every connection after its answer once draining, and answer 503 ``shutting-down``
+    to a request still unanswered at the drain's deadline.
 
     Each request runs under a cut-off (an ``asyncio.timeout``) that :class:`Drain` moves to its
     deadline when the shutdown begins; an answer that has started is never cut off. Without
@@ -160,6 +212,8 @@ class DrainMiddleware:
                     if message["type"] == "http.response.start":
                         started = True
                         drain.release(cutoff)
+                        if drain.draining:
+                            message = _closing(message)
                     await send(message)
 
                 drain.track(cutoff)
@@ -183,6 +237,16 @@ class DrainMiddleware:
             headers={"Retry-After": str(self.retry_after_s), "Connection": "close"},
         )
         await response(scope, receive, send)
+
+
+def _closing(start: Message) -> Message:
+    """``start`` with ``Connection: close`` (the server then closes after the answer)."""
+    headers = list(start.get("headers", []))
+    if not any(
+        name.lower() == b"connection" and b"close" in value.lower() for name, value in headers
+    ):
+        headers.append(CONNECTION_CLOSE)
+    return {**start, "headers": headers}
 
 
 # Label values stay bounded: any other method token is "other"; a request that ended with no

@@ -182,7 +182,12 @@ class Settings(BaseSettings):
 
     # --- connections and shutdown (service/server.py) ----------------------------------------
     keep_alive_s: int = Field(
-        5, ge=1, description="an idle keep-alive connection is closed after this many seconds"
+        75,
+        ge=1,
+        description="an idle keep-alive connection is closed after this many seconds; longer than "
+        "clients and proxies keep one idle (httpx 5 s, nginx's upstream `keepalive_timeout` and "
+        "AWS ALB 60 s), so the client, which knows when it sends, closes first: a server closing "
+        "an idle connection can cross a request on its way, which then gets no answer",
     )
     read_timeout_s: float = Field(
         10.0,
@@ -199,9 +204,18 @@ class Settings(BaseSettings):
     limit_concurrency: int = Field(
         1024,
         ge=0,
-        description="open connections, or requests in flight, beyond which a request gets 503 "
-        "`concurrency-limit` before its body is read (`/health/live` excepted); it bounds the "
-        "bodies held in memory to this many times `CURVE_MAX_BODY_BYTES`; 0: no limit",
+        description="requests in flight beyond which a request gets 503 `concurrency-limit` "
+        "before its key or body is read (`/health/live` excepted); it bounds the bodies held in "
+        "memory to this many times `CURVE_MAX_BODY_BYTES`; open connections do not count "
+        "(`CURVE_MAX_CONNECTIONS`); 0: no limit",
+    )
+    max_connections: int = Field(
+        4096,
+        ge=16,
+        description="open connections; past it the one that has waited longest for a request "
+        "(idle, silent, or still sending its headers) is closed, so idle connections never lock "
+        "requests out; more than `CURVE_LIMIT_CONCURRENCY`; start-up raises the open-files "
+        "limit to fit it or refuses to start",
     )
     shutdown_grace_s: float = Field(
         30.0,
@@ -212,12 +226,26 @@ class Settings(BaseSettings):
         "e.g. `terminationGracePeriodSeconds`, must be longer)",
     )
     shutdown_lame_duck_s: int = Field(
-        1,
+        5,
         ge=0,
-        description="seconds after SIGTERM the server still accepts connections (each closed "
-        "after its next answer), so requests already on their way and load balancers' probes "
-        "get an answer rather than a refused connection; part of the grace, so shorter",
+        description="seconds after SIGTERM the server still accepts connections (every answer "
+        "closes its connection) while load balancers stop routing here, so a request on its way "
+        "is answered, not refused; 5 s: Kubernetes takes a terminating pod out of its "
+        "endpoints when it signals it, and kube-proxy and ingress controllers apply that "
+        "within a few seconds (behind a balancer that polls `/health/ready`, set its interval "
+        "times its unhealthy threshold); then the listener closes, answering every connection "
+        "the kernel accepted; part of the grace, so shorter",
     )
+
+    @field_validator("max_connections")
+    @classmethod
+    def _connections_above_requests(cls, value: int, info: ValidationInfo) -> int:
+        # Past the bound a waiting connection is closed; with room for only the requests in
+        # flight, there might be none waiting, and a new client would be turned away.
+        limit = info.data.get("limit_concurrency")
+        if limit and value <= limit:
+            raise ValueError("CURVE_MAX_CONNECTIONS must be above CURVE_LIMIT_CONCURRENCY")
+        return value
 
     @field_validator("shutdown_lame_duck_s")
     @classmethod

@@ -23,7 +23,9 @@ def free_port() -> int:
 
 def start_server(checkpoint: Path, port: int, **env: str) -> subprocess.Popen[bytes]:
     environ = {k: v for k, v in os.environ.items() if not k.startswith("CURVE_")}
-    environ.update(CURVE_CHECKPOINT=str(checkpoint), CURVE_LOG_LEVEL="warning", **env)
+    # No load balancer routes to a test's server: no lame duck, unless the test sets one.
+    environ.update(CURVE_CHECKPOINT=str(checkpoint), CURVE_LOG_LEVEL="warning")
+    environ.update({"CURVE_SHUTDOWN_LAME_DUCK_S": "0", **env})
     return subprocess.Popen(
         [
             sys.executable,

@@ -6,6 +6,7 @@ import asyncio
 import os
 import signal
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -203,3 +204,89 @@ async def test_sigterm_answers_every_request_in_flight_and_exits_within_the_grac
             assert_shutting_down(response)
         assert grace - 0.5 < exited_after < grace + 1.5
     assert code in (0, -signal.SIGTERM)
+
+
+# ---------------------------------------------------------------------- no reset at the close
+ASK = b"GET /v1/model HTTP/1.1\r\nHost: test\r\n\r\n"
+NOT_CONNECTED = "not connected"  # refused or timed out: the request never reached the server
+Stream = tuple[asyncio.StreamReader, asyncio.StreamWriter]
+
+
+async def answer(reader: asyncio.StreamReader) -> tuple[int, bool]:
+    """A response's status, and whether it closes its connection."""
+    head = (await reader.readuntil(b"\r\n\r\n")).decode("latin-1").split("\r\n")
+    headers = dict(line.lower().split(": ", 1) for line in head[1:] if line)
+    await reader.readexactly(int(headers.get("content-length", 0)))
+    return int(head[0].split()[1]), headers.get("connection") == "close"
+
+
+async def ask(port: int, seen: Counter[str | int], stream: Stream | None = None) -> Stream | None:
+    """One request, on ``stream`` or a new connection; the stream if it stays open."""
+    if stream is None:
+        try:
+            stream = await asyncio.wait_for(asyncio.open_connection("127.0.0.1", port), 3)
+        except (OSError, TimeoutError):
+            seen[NOT_CONNECTED] += 1
+            return None
+    reader, writer = stream
+    try:
+        writer.write(ASK)
+        await writer.drain()
+        status, close = await asyncio.wait_for(answer(reader), 10)
+    except (ConnectionError, asyncio.IncompleteReadError, TimeoutError) as exc:
+        seen[type(exc).__name__] += 1  # it reached the server and got no answer
+        writer.close()
+        return None
+    seen[status] += 1
+    if close:
+        writer.close()
+        return None
+    return stream
+
+
+async def keep_alive_client(port: int, seen: Counter[str | int], until: float) -> None:
+    stream = None
+    while time.monotonic() < until:
+        stream = await ask(port, seen, stream)
+        await asyncio.sleep(0.005)
+    if stream is not None:
+        stream[1].close()
+
+
+async def fresh_connections(port: int, seen: Counter[str | int], until: float) -> None:
+    asked = []
+    while time.monotonic() < until:
+        asked.append(asyncio.create_task(ask(port, seen)))
+        await asyncio.sleep(0.01)
+    for stream in await asyncio.gather(*asked):
+        if stream is not None:
+            stream[1].close()
+
+
+@pytest.mark.slow
+@pytest.mark.anyio
+async def test_the_listener_closes_without_resetting_a_connection_that_reached_it(
+    checkpoint_path: Path,
+) -> None:
+    """20 keep-alive clients and a new connection every 10 ms, from 0.5 s before the signal to
+    well after the listener closed (1 s after it): every request on a connection the server
+    accepted is answered; the rest were refused before they could send anything."""
+    port = free_port()
+    process = start_server(
+        checkpoint_path, port, CURVE_SHUTDOWN_LAME_DUCK_S="1", CURVE_SHUTDOWN_GRACE_S="5"
+    )
+    try:
+        await asyncio.to_thread(wait_ready, process, f"http://127.0.0.1:{port}")
+        seen: Counter[str | int] = Counter()
+        until = time.monotonic() + 3.0
+        load = [asyncio.create_task(keep_alive_client(port, seen, until)) for _ in range(20)]
+        load.append(asyncio.create_task(fresh_connections(port, seen, until)))
+        await asyncio.sleep(0.5)
+        os.kill(process.pid, signal.SIGTERM)
+        await asyncio.gather(*load)
+        assert await asyncio.to_thread(process.wait, 10) in (0, -signal.SIGTERM)
+    finally:
+        stop(process)
+    unanswered = {k: n for k, n in seen.items() if k not in (200, NOT_CONNECTED)}
+    assert unanswered == {}, seen
+    assert seen[200] > 100 and seen[NOT_CONNECTED] > 0, seen  # both sides of the close
