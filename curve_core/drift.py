@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 NUM_QUANTILES = 101  # 0 %, 1 %, ..., 100 %
+SIGNALS = ("shift", "uncertainty")  # what the distribution test watches, in order of preference
 PSI_EPS = 1e-4  # floor of a bin fraction in PSI, so an empty bin costs a finite amount
 
 
@@ -43,6 +44,13 @@ def _as_values(values: Sequence[float] | np.ndarray) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise ValueError("values must be finite")
     return arr
+
+
+def watched_signal(reference: dict[str, Any]) -> str:
+    """The output a checkpoint's ``reference`` block has the drift test watch: the shift score
+    where the checkpoint has one (it moves when the input leaves the training distribution),
+    else the aleatoric uncertainty."""
+    return next((name for name in SIGNALS if name in reference), SIGNALS[-1])
 
 
 def bin_index(edges: Sequence[float] | np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -425,6 +433,52 @@ def mean_test(
         shift=mean - float(reference_summary["mean"]),
         limit=max(rule.threshold, critical),
     )
+
+
+@dataclass(frozen=True)
+class DriftPolicy:
+    """How the two drift tests combine, for the service and for the tools that check it.
+
+    The distribution test (PSI and KS, :class:`DriftRule`) watches ``signal``
+    (:func:`watched_signal`); the mean test (:class:`MeanRule`) watches the collision
+    probability when the reference has its summary and ``mean_threshold`` is not ``None``.
+    Bonferroni: ``alpha`` is split evenly over the tests that run, so the pair's false-alarm
+    level per evaluation stays ``alpha``. A test's ``frames_per_sample`` is the given value,
+    else its own reference's measured one, else (the distribution test) :class:`DriftRule`'s
+    default or (the mean test) the distribution test's.
+    """
+
+    signal: str
+    distribution: DriftRule
+    mean: MeanRule | None
+
+    @classmethod
+    def for_reference(
+        cls,
+        reference: dict[str, Any],
+        *,
+        frames_per_sample: float | None = None,
+        alpha: float = DriftRule.alpha,
+        mean_threshold: float | None = MeanRule.threshold,
+        **rule: Any,
+    ) -> DriftPolicy:
+        """The policy for a checkpoint's whole ``reference`` block; ``rule`` sets the
+        distribution test's other fields (bins, thresholds)."""
+        signal = watched_signal(reference)
+        probability = reference.get("collision_probability") if signal in reference else None
+        if mean_threshold is None:
+            probability = None
+        tests = 1 + (probability is not None)
+        distribution = DriftRule.for_reference(
+            reference.get(signal) or {}, frames_per_sample, alpha=alpha / tests, **rule
+        )
+        mean = None
+        if probability is not None and mean_threshold is not None:
+            fps = frames_per_sample
+            if fps is None:
+                fps = probability.get("frames_per_sample", distribution.frames_per_sample)
+            mean = MeanRule(max(float(fps), 1.0), alpha / tests, mean_threshold)
+        return cls(signal, distribution, mean)
 
 
 class _RecentValues:

@@ -7,7 +7,7 @@ benchmark they were trained on, so a long training run never has to be repeated:
 
 - :func:`posthoc_models` fits each model in place (its checkpoint is rewritten) and updates its
   run record in the part's ``evaluation.json`` (test and shifted at the calibrated probability,
-  ``calibration``, ``posthoc``);
+  ``calibration``, ``posthoc``, and the DoTA figure where the run has none);
 - :func:`ship` writes the service's checkpoint from such a model, with the same JSON that
   ``curve train`` writes (reference, CI check, health, DoTA and the cue diagnostics).
 """
@@ -22,7 +22,14 @@ from typing import Any
 
 from curve_core.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from curve_lab.experiments import Benchmark, ProtocolSizes, Run, build_benchmark
-from curve_lab.pipeline import CHECKPOINT_VERSION, TrainJob, finalise, publish, shipped_meta
+from curve_lab.pipeline import (
+    CHECKPOINT_VERSION,
+    TrainJob,
+    dota_figure,
+    finalise,
+    publish,
+    shipped_meta,
+)
 from curve_lab.posthoc import fit_posthoc
 from curve_lab.results import EvaluationReport
 from curve_lab.train import TrainConfig, TrainResult, predict
@@ -101,6 +108,8 @@ def _update_report(part: Path, run: Run) -> None:
     summary = run.summary()
     for key in ("test", "shifted", "separation", "calibration", "posthoc"):
         setattr(record, key, summary[key])
+    if record.dota_zero_shot is None:  # the clips were not found when the run was evaluated
+        record.dota_zero_shot = dota_figure(run)
     publish(finalise(report), part, None)
 
 

@@ -48,12 +48,14 @@ from curve_lab.health import graph_health, relation_spread, training_health
 from curve_lab.progress import epoch_bar, runs_bar
 from curve_lab.report import (
     ablation_table,
+    calibration_table,
     cell,
     cue_table,
     curve_rows,
     health_table,
     main_table,
     separation_table,
+    shift_signal_table,
     shift_table,
     spread_table,
 )
@@ -67,6 +69,9 @@ log = logging.getLogger(__name__)
 NOISE_METHODS = ("curve", "rs2g_0.25")  # the paper's noise table: CURVE vs RS2G
 ADAPTATION_METHODS = ("curve", "rs2g_0.25", "rule_based")
 CHECKPOINT_VERSION = "3.0.0"  # curve-v3: config version 3 (docs/model.md)
+# What a model trained here calls itself: not the shipped one (``curve posthoc --ship`` writes
+# the shipped checkpoint's plain version).
+LOCAL_VERSION = CHECKPOINT_VERSION + "+local"
 
 
 @dataclass
@@ -128,7 +133,8 @@ def dota_figure(run: Run) -> dict[str, Any] | None:
 
 
 def train_shipped(job: TrainJob) -> dict[str, Any]:
-    """Train CURVE on the service's windows, fit its post-hoc outputs, write the checkpoint."""
+    """Train CURVE on the service's windows, fit its post-hoc outputs, write the checkpoint
+    (version ``LOCAL_VERSION``: a model trained here is not the shipped one)."""
     start = time.monotonic()
     config = CurveConfig()
     bench = build_benchmark(job.protocol, config, job.sizes)
@@ -136,7 +142,7 @@ def train_shipped(job: TrainJob) -> dict[str, Any]:
     with epoch_bar(f"curve seed {job.seed}", job.train.epochs) as on_epoch:
         run = train_run("curve", job.seed, bench, job.train, config, on_epoch=on_epoch)
     meta = shipped_meta(run, bench, job, time.monotonic() - start)
-    save_checkpoint(run.model, job.out, name="curve", version=CHECKPOINT_VERSION, meta=meta)
+    save_checkpoint(run.model, job.out, name="curve", version=LOCAL_VERSION, meta=meta)
     return meta
 
 
@@ -213,6 +219,9 @@ def summarise_runs(runs: list[RunRecord]) -> VariantSummary:
         epochs_run=[r.epochs_run for r in runs],
         best_epoch=[r.best_epoch for r in runs],
         diagnostics=_mean_figures([flatten(r.diagnostics) for r in runs if r.diagnostics]),
+        posthoc=_mean_figures(
+            [flatten({"calibration": r.calibration, **r.posthoc}) for r in runs if r.posthoc]
+        ),
         health={
             key: [(r.health or {}).get(key) for r in runs]
             for key in HEALTH_KEYS
@@ -370,8 +379,9 @@ def save_run_model(run: Run, job: EvaluateJob, health: dict[str, Any]) -> Path:
         },
         "health": health,
         "history": run.result.history,
+        "calibration": run.calibration,
     }
-    save_checkpoint(run.model, path, name=run.variant, version=CHECKPOINT_VERSION, meta=meta)
+    save_checkpoint(run.model, path, name=run.variant, version=LOCAL_VERSION, meta=meta)
     return path
 
 
@@ -441,7 +451,7 @@ def merge_into_checkpoint(path: Path, results: EvaluationReport) -> None:
 
 def markdown(results: EvaluationReport) -> str:
     summary = results.summary
-    names = [n for n in VARIANTS if n in summary]
+    names = [n for n in VARIANTS if n in summary] + sorted(set(summary) - set(VARIANTS))
     parts = [
         f"# Evaluation ({results.protocol} protocol)",
         "",
@@ -473,6 +483,15 @@ def markdown(results: EvaluationReport) -> str:
         "## Budgets and training health (per seed)",
         health_table(summary, names),
     ]
+    if any(summary[n].posthoc for n in names):
+        parts += [
+            "",
+            "## Calibration (ECE: 15 equal-mass bins; Brier beside a constant at the base rate)",
+            calibration_table(summary, names),
+            "",
+            "## What each output says about shift (AUROC, shifted vs source test windows)",
+            shift_signal_table(summary, names),
+        ]
     if any(summary[n].diagnostics for n in names):
         parts += [
             "",

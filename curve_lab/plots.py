@@ -3,7 +3,9 @@
 - ``noise.png``: Acc and AUC against the box-noise sigma (mean ± std over seeds);
 - ``adaptation.png``: AUC against the share of target labels (when the report has the table);
 - ``uncertainty.png``: densities of the predictive uncertainty of correct and wrong predictions
-  of a checkpoint, in-distribution and zero-shot.
+  of a checkpoint, in-distribution and zero-shot;
+- ``reliability.png``: the reliability diagram (15 equal-mass bins) of every run with post-hoc
+  figures, source test and shifted side by side.
 """
 
 from __future__ import annotations
@@ -101,6 +103,34 @@ def plot_uncertainty(splits: dict[str, dict[str, np.ndarray]], title: str, path:
     return path
 
 
+def plot_reliability(results: EvaluationReport, path: Path) -> Path | None:
+    """Observed positive rate against mean probability per bin, one line per run."""
+    runs = [r for r in results.runs if r.posthoc]
+    if not runs:
+        return None
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.5), sharey=True)
+    for ax, split in zip(axes, ("test", "shifted"), strict=True):
+        ax.plot([0, 1], [0, 1], color="grey", linestyle=":", label="calibrated")
+        for run in runs:
+            bins = run.posthoc[split]["reliability"]
+            ece = run.posthoc[split]["ece"]
+            ax.plot([b["p"] for b in bins], [b["rate"] for b in bins], marker="o",
+                    label=f"{run.variant} seed {run.seed} (ECE {ece:.3f})")  # fmt: skip
+        ax.set_xscale("symlog", linthresh=0.05)
+        ax.set_yscale("symlog", linthresh=0.05)
+        ax.set_xlabel("mean predicted probability")
+        ax.set_title("source test" if split == "test" else "zero-shot shifted")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel("observed collision rate")
+    fig.suptitle(f"Reliability, 15 equal-mass bins ({results.protocol} protocol)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def plot_report(
     results: EvaluationReport,
     out: Path,
@@ -116,6 +146,8 @@ def plot_report(
             title = f"{title} ({protocol} protocol)"
             path = out / f"{key}.png"
             written.append(plot_table(getattr(results, key), column, metrics, xlabel, title, path))
+    if (reliability := plot_reliability(results, out / "reliability.png")) is not None:
+        written.append(reliability)
     if uncertainty is not None:
         title = f"Uncertainty of correct vs wrong predictions: {model_name} ({protocol} protocol)"
         written.append(plot_uncertainty(uncertainty, title, out / "uncertainty.png"))

@@ -11,6 +11,7 @@ Both are fitted after training with the weights frozen, and both are part of the
 
 from __future__ import annotations
 
+import logging
 import math
 from typing import Any
 
@@ -28,6 +29,8 @@ from curve_lab.metrics import (
 )
 from curve_lab.train import EvalOutputs, predict
 
+log = logging.getLogger(__name__)
+
 
 @torch.inference_mode()
 def frame_embeddings(
@@ -44,7 +47,11 @@ def frame_embeddings(
 
 
 def platt_scaling(logit: np.ndarray, label: np.ndarray) -> tuple[float, float]:
-    """``(a, b)`` minimising the log loss of ``sigmoid(a z + b)`` (L-BFGS, float64)."""
+    """``(a, b)`` minimising the log loss of ``sigmoid(a z + b)`` (L-BFGS, float64).
+
+    Raises:
+        ValueError: the fit is not finite or ``a <= 0`` (logits that do not rank the labels).
+    """
     z = torch.as_tensor(logit, dtype=torch.float64)
     y = torch.as_tensor(label, dtype=torch.float64)
     params = torch.tensor([1.0, 0.0], dtype=torch.float64, requires_grad=True)
@@ -73,20 +80,26 @@ def fit_posthoc(model: CurveModel, train: SequenceTensors, val: SequenceTensors)
 
     Returns the checkpoint's ``calibration`` block: the method, ``a`` and ``b``, the base rates
     and the validation ECE of the raw, prior-corrected and calibrated probability (the prior
-    correction ``b = log(pi / (1 - pi))``, ``a = 1``, is the alternative measured beside Platt).
+    correction ``b = log(pi / (1 - pi))``, ``a = 1``, is the alternative measured beside Platt,
+    and the fallback where Platt scaling fails).
     """
     if model.density is not None:
         model.density.fit(*frame_embeddings(model, train))
     model.set_calibration(1.0, 0.0)
     raw = predict(model, val)
     assert raw.logit is not None
-    a, b = platt_scaling(raw.logit, raw.label)
-    model.set_calibration(a, b)
-    base_train = float(train.label.float().mean())
+    base_train = min(max(float(train.label.float().mean()), 1e-3), 1 - 1e-3)
     prior = math.log(base_train / (1 - base_train))
+    method = "platt"
+    try:
+        a, b = platt_scaling(raw.logit, raw.label)
+    except ValueError as exc:  # a model that does not rank on validation: the prior alone
+        log.warning("%s; calibrating by the prior offset instead", exc)
+        method, a, b = "prior_offset", 1.0, prior
+    model.set_calibration(a, b)
     calibrated = _sigmoid(a * raw.logit + b)
     return {
-        "method": "platt",
+        "method": method,
         "scale": a,
         "bias": b,
         "fitted_on": "validation",

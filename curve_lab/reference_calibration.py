@@ -27,7 +27,16 @@ from typing import Any
 import torch
 
 from curve_core.checkpoint import load_checkpoint
-from curve_core.drift import DriftRule, DriftTest, DriftWindow, MeanRule, MeanTest, MeanWindow
+from curve_core.drift import (
+    DriftPolicy,
+    DriftRule,
+    DriftTest,
+    DriftWindow,
+    MeanRule,
+    MeanTest,
+    MeanWindow,
+    watched_signal,
+)
 from curve_core.model.curve import CurveModel
 from curve_lab.reference import (
     REFERENCE_EPISODES,
@@ -65,8 +74,9 @@ def traffic(model: CurveModel, preset: str, seed: int, sessions: int) -> StreamO
 
 @dataclass(frozen=True)
 class Rules:
-    """The service's two tests: uncertainty PSI/KS and the probability's mean
-    (``mean`` ``None``: uncertainty alone)."""
+    """The service's two tests: PSI/KS of the watched signal (the shift score, else the
+    uncertainty: :func:`curve_core.drift.watched_signal`) and the probability's mean (``mean``
+    ``None``: the first alone)."""
 
     uncertainty: DriftRule
     mean: MeanRule | None = None
@@ -80,17 +90,16 @@ class Rules:
         mean_threshold: float | None = MeanRule.threshold,
         **rule: Any,
     ) -> Rules:
-        """``alpha`` split between the tests as ``service/drift.py`` does (``mean_threshold``
-        ``None``: no probability test, all of ``alpha`` to uncertainty)."""
-        tests = 1 if mean_threshold is None else 2
-        uncertainty = DriftRule.for_reference(
-            reference["uncertainty"], frames_per_sample, alpha=alpha / tests, **rule
+        """The service's rules (:class:`curve_core.drift.DriftPolicy`; ``mean_threshold``
+        ``None``: no probability test, all of ``alpha`` to the first)."""
+        policy = DriftPolicy.for_reference(
+            reference,
+            frames_per_sample=frames_per_sample,
+            alpha=alpha,
+            mean_threshold=mean_threshold,
+            **rule,
         )
-        if mean_threshold is None:
-            return cls(uncertainty)
-        probability = reference["collision_probability"]
-        fps = frames_per_sample or probability.get("frames_per_sample", DriftRule.frames_per_sample)
-        return cls(uncertainty, MeanRule(max(float(fps), 1.0), alpha / tests, mean_threshold))
+        return cls(policy.distribution, policy.mean)
 
 
 Verdict = tuple[DriftTest, MeanTest | None]
@@ -107,14 +116,16 @@ def evaluations(
     """Every verdict a monitor fed ``outputs`` in order gives, one per ``refresh_every``, with
     the predictions seen when it was given."""
     size = {"window": calibration.window, "min_samples": calibration.min_samples}
-    window = DriftWindow(reference["uncertainty"], rules.uncertainty, **size)
+    signal = watched_signal(reference)
+    window = DriftWindow(reference[signal], rules.uncertainty, **size)
+    values = getattr(outputs, signal)
     means = (
         None
         if rules.mean is None
         else MeanWindow(reference["collision_probability"], rules.mean, **size)
     )
     tests = []
-    for i, (u, p) in enumerate(zip(outputs.uncertainty, outputs.probability, strict=True), 1):
+    for i, (u, p) in enumerate(zip(values, outputs.probability, strict=True), 1):
         window.append(u)
         if means is not None:
             means.append(p)

@@ -147,15 +147,66 @@ def _diagnosed(
 
 
 def cue_table(summary: dict[str, VariantSummary], variants: Sequence[str]) -> str:
-    """AUC on the cue counterfactuals and the cue logit effect (always minus never)."""
+    """AUC on the cue counterfactuals and the cue logit effect (always minus never), on the raw
+    logit and on the logit of the calibrated probability the service returns."""
     rows = [
         [name]
         + [cell(d[f"cue.{k}.auc"], "auc") for k in CUE_COLUMNS]
         + [logit_cell(d["cue_logit_effect"])]
+        + [logit_cell(d["cue_logit_effect_served"]) if "cue_logit_effect_served" in d else "n/a"]
         for name, d in _diagnosed(summary, variants)
     ]
     header = ["Method", "AUC cue 0.5/0.5", "AUC cue 1/1", "AUC cue 0/0", "cue logit effect"]
-    return table(header, rows)
+    return table([*header, "served logit effect"], rows)
+
+
+CALIBRATION_COLUMNS = (
+    ("test.ece", "ID ECE"),
+    ("test.brier", "ID Brier"),
+    ("test.brier_constant", "ID Brier (constant)"),
+    ("test.mean_probability", "ID mean p"),
+    ("shifted.ece", "OOD ECE"),
+    ("shifted.brier", "OOD Brier"),
+    ("shifted.brier_constant", "OOD Brier (constant)"),
+)
+SHIFT_SIGNAL_COLUMNS = (
+    ("shift_auroc.shift", "shift score"),
+    ("shift_auroc.shift_negatives", "shift score, negatives"),
+    ("shift_auroc.uncertainty", "uncertainty"),
+    ("shift_auroc.uncertainty_negatives", "uncertainty, negatives"),
+    ("shift_auroc.probability", "probability"),
+    ("error_auroc_shifted.shift", "OOD errors: shift score"),
+    ("error_auroc_shifted.uncertainty", "OOD errors: uncertainty"),
+)
+
+
+def _posthoc(
+    summary: dict[str, VariantSummary], variants: Sequence[str]
+) -> list[tuple[str, dict[str, Any]]]:
+    return [(n, summary[n].posthoc) for n in variants if n in summary and summary[n].posthoc]
+
+
+def _figure(stats: dict[str, Any], key: str) -> str:
+    return cell(stats[key], "") if key in stats else "n/a"
+
+
+def calibration_table(summary: dict[str, VariantSummary], variants: Sequence[str]) -> str:
+    """ECE (15 equal-mass bins), Brier and a constant's Brier at the split's base rate."""
+    rows = [
+        [name, *(_figure(d, key) for key, _ in CALIBRATION_COLUMNS)]
+        for name, d in _posthoc(summary, variants)
+    ]
+    return table(["Method", *(title for _, title in CALIBRATION_COLUMNS)], rows)
+
+
+def shift_signal_table(summary: dict[str, VariantSummary], variants: Sequence[str]) -> str:
+    """AUROC of each output for telling shifted from source test windows, and for the errors
+    at 0.5 on shifted."""
+    rows = [
+        [name, *(_figure(d, key) for key, _ in SHIFT_SIGNAL_COLUMNS)]
+        for name, d in _posthoc(summary, variants)
+    ]
+    return table(["Method", *(title for _, title in SHIFT_SIGNAL_COLUMNS)], rows)
 
 
 SHIFT_COLUMNS = ("camera", "weather", "cue_removed", "shifted_source_conflicts", "shifted")

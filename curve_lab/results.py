@@ -72,6 +72,8 @@ class VariantSummary:
     # over the seeds that have them; per-seed health figures as lists.
     diagnostics: dict[str, Stat] = field(default_factory=dict)
     health: dict[str, list[Any]] = field(default_factory=dict)
+    # Mean ± std of the post-hoc figures (``"test.ece"``, ``"shift_auroc.shift"``, …).
+    posthoc: dict[str, Stat] = field(default_factory=dict)
 
 
 @dataclass

@@ -6,7 +6,16 @@ from __future__ import annotations
 import logging
 from typing import Any
 
-from curve_core.drift import DriftRule, DriftTest, DriftWindow, MeanRule, MeanTest, MeanWindow
+from curve_core.drift import (
+    DriftPolicy,
+    DriftRule,
+    DriftTest,
+    DriftWindow,
+    MeanRule,
+    MeanTest,
+    MeanWindow,
+    watched_signal,
+)
 from service.metrics import ServiceMetrics
 from service.settings import Settings
 
@@ -18,8 +27,10 @@ PROBABILITY_STATISTIC = "probability_mean_shift"  # label of the probability's g
 class DriftMonitor:
     """Keeps the last ``window`` answers and publishes their distance to the reference.
 
-    Two tests, Bonferroni: ``alpha`` is split between them (``alpha / 2`` each; all of it for
-    uncertainty alone when the reference has no ``collision_probability``):
+    Two tests, combined by :class:`curve_core.drift.DriftPolicy` (the calibration tool,
+    ``curve_lab.reference_calibration``, uses the same): ``alpha`` is split between them
+    (``alpha / 2`` each; all of it for the first when the reference has no
+    ``collision_probability``):
 
     - the uncertainties' PSI and KS distance, :func:`curve_core.drift.drift_test`, gauges
       ``curve_uncertainty_drift{statistic="psi"}`` and ``{statistic="ks"}``;
@@ -78,18 +89,21 @@ class DriftMonitor:
         mean_threshold: float = MeanRule.threshold,
         signal: str = "uncertainty",
     ) -> None:
-        self.signal = signal
-        if reference is None:
-            probability_reference = None  # an old checkpoint: nothing is monitored
-        tests = 1 + (probability_reference is not None)
-        self.rule = DriftRule.for_reference(
-            reference or {},
-            frames_per_sample,
+        block: dict[str, Any] = {}
+        if reference is not None:  # an old checkpoint without one: nothing is monitored
+            block = {signal: reference}
+            if probability_reference is not None:
+                block["collision_probability"] = probability_reference
+        policy = DriftPolicy.for_reference(
+            block,
+            frames_per_sample=frames_per_sample,
+            alpha=alpha,
+            mean_threshold=mean_threshold,
             num_bins=num_bins,
-            alpha=alpha / tests,
             psi_threshold=psi_threshold,
             ks_threshold=ks_threshold,
         )
+        self.signal, self.rule, self.mean_rule = signal, policy.distribution, policy.mean
         self.metrics = metrics
         self.window = (
             None
@@ -97,16 +111,7 @@ class DriftMonitor:
             else DriftWindow(reference, self.rule, window=window, min_samples=min_samples)
         )
         self.probability_window: MeanWindow | None = None
-        self.mean_rule: MeanRule | None = None
-        if probability_reference is not None:
-            fps = frames_per_sample
-            if fps is None:
-                fps = probability_reference.get("frames_per_sample", self.rule.frames_per_sample)
-            self.mean_rule = MeanRule(
-                frames_per_sample=max(float(fps), 1.0),
-                alpha=alpha / tests,
-                threshold=mean_threshold,
-            )
+        if self.mean_rule is not None and probability_reference is not None:
             self.probability_window = MeanWindow(
                 probability_reference, self.mean_rule, window=window, min_samples=min_samples
             )
@@ -149,7 +154,7 @@ class DriftMonitor:
         """:meth:`from_settings` on a checkpoint's whole ``reference`` block: its ``shift``
         summary (else ``uncertainty``) and its ``collision_probability`` summary."""
         block = reference or {}
-        signal = "shift" if "shift" in block else "uncertainty"
+        signal = watched_signal(block)
         return cls.from_settings(
             block.get(signal), metrics, settings, block.get("collision_probability"), signal
         )
@@ -205,8 +210,8 @@ class DriftMonitor:
                 "output drift %s over %d predictions (%s psi %.3f, limit %.3f; ks "
                 "%.3f, limit %.3f; probability mean shift %s)",
                 "detected" if self.detected else "cleared",
-                self.signal,
                 test.n,
+                self.signal,
                 test.psi,
                 test.psi_limit,
                 test.ks,

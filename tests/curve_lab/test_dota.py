@@ -121,5 +121,5 @@ def test_directory_from_environment(tmp_path: Path, monkeypatch: pytest.MonkeyPa
 
 def test_default_directory_is_next_to_repo(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv(dota.ENV_VAR, raising=False)
-    repo_root = Path(dota.__file__).resolve().parents[2]
+    repo_root = Path(dota.__file__).resolve().parents[1]
     assert dota.default_directory() == (repo_root.parent / "shared" / "data" / "dota").resolve()

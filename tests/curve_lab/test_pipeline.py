@@ -14,7 +14,7 @@ from curve_lab.pipeline import EvaluateJob, TrainJob, evaluate, merge_reports, t
 from curve_lab.results import EvaluationReport
 from curve_lab.train import TrainConfig
 
-REPO = Path(__file__).resolve().parents[3]
+REPO = Path(__file__).resolve().parents[2]
 SHIPPED = REPO / "weights" / "curve-v2"  # the served default
 CHECKPOINTS = [SHIPPED, REPO / "weights" / "curve-v1"]  # v1 stays reproducible
 
