@@ -1,9 +1,11 @@
 # The CURVE stack: two API replicas over one Redis session store, behind nginx, with Prometheus
 # and Grafana (docs/deploy.md).
 #
-#   docker compose up --build -d
-#   curl http://127.0.0.1:8000/health/ready     # through nginx, to either replica
+#   GRAFANA_ADMIN_PASSWORD=... docker compose up --build -d   # refused without the password
+#   curl http://127.0.0.1:8080/health/ready     # through nginx, to either replica
 #   open http://127.0.0.1:3000                  # Grafana, dashboard "CURVE" (admin / $GRAFANA_ADMIN_PASSWORD)
+#
+# nginx is on 8080, not 8000: `make serve` (curve serve's default port) may run beside the stack.
 #
 # Every published port is bound to 127.0.0.1: put a TLS-terminating proxy in front to expose it.
 # The replicas publish none (nginx reaches them on the compose network, Prometheus scrapes each
@@ -27,11 +29,12 @@ services:
       redis:
         condition: service_healthy
     healthcheck:  # the image's, restated so `docker compose ps` and depends_on see it
+      # On the port the service listens on (CURVE_PORT: the image's 8000 unless set here).
       test:
         - CMD
         - python
         - -c
-        - import urllib.request as r; r.urlopen('http://127.0.0.1:8000/health/ready', timeout=2)
+        - import os, urllib.request as r; r.urlopen('http://127.0.0.1:%s/health/ready' % os.environ.get('CURVE_PORT', '8000'), timeout=2)
       interval: 10s
       timeout: 3s
       start_period: 60s
@@ -78,7 +81,7 @@ services:
     volumes:
       - ./deploy/nginx/nginx.conf:/etc/nginx/nginx.conf:ro
     ports:
-      - "127.0.0.1:8000:8080"
+      - "127.0.0.1:8080:8080"
     depends_on:
       api:
         condition: service_healthy
@@ -113,7 +116,8 @@ services:
   grafana:
     image: grafana/grafana:11.3.1
     environment:
-      GF_SECURITY_ADMIN_PASSWORD: ${GRAFANA_ADMIN_PASSWORD:-admin}
+      # No default: compose refuses to start the stack until GRAFANA_ADMIN_PASSWORD is set.
+      GF_SECURITY_ADMIN_PASSWORD: ${GRAFANA_ADMIN_PASSWORD:?set GRAFANA_ADMIN_PASSWORD to the Grafana admin password}
       GF_USERS_ALLOW_SIGN_UP: "false"
       GF_DASHBOARDS_DEFAULT_HOME_DASHBOARD_PATH: /etc/grafana/dashboards/curve.json
     volumes:

@@ -24,6 +24,8 @@ from curve_core.config import CurveConfig
 from curve_core.model.curve import CurveModel
 
 FORMAT_VERSION = 1
+# Mode of the files a checkpoint is written as: owner rw, group and others r.
+WEIGHTS_MODE = 0o644
 log = logging.getLogger(__name__)
 
 
@@ -90,6 +92,10 @@ def save_checkpoint(
         "tau": model.config.tau,
     }
     json_path.write_text(json.dumps(document, indent=2, sort_keys=False) + "\n")
+    # Readable by everyone, whatever the umask or safetensors' own file mode (0600): a mounted
+    # checkpoint must be readable by the image's non-root user (docs/deploy.md).
+    for written in (weights_path, json_path):
+        written.chmod(WEIGHTS_MODE)
     log.info("saved checkpoint %s (sha256 %s)", json_path, sha[:12])
     return Checkpoint(model, model.config, document, sha, json_path)
 

@@ -1,4 +1,6 @@
 import json
+import os
+import stat
 from pathlib import Path
 
 import pytest
@@ -81,3 +83,14 @@ def test_weights_file_is_not_a_pickle(saved: Path) -> None:
     header_len = int.from_bytes(weights.read_bytes()[:8], "little")
     header = json.loads(weights.read_bytes()[8 : 8 + header_len])
     assert "node_encoder.mu.weight" in header  # a safetensors header, readable as JSON
+
+
+def test_files_are_written_0644_whatever_the_umask(tmp_path: Path, tiny_model: CurveModel) -> None:
+    """A mounted checkpoint must be readable by the image's non-root user (uid 10001)."""
+    previous = os.umask(0o077)  # the strictest a trainer's shell may have
+    try:
+        save_checkpoint(tiny_model, tmp_path / "strict")
+    finally:
+        os.umask(previous)
+    for path in checkpoint_paths(tmp_path / "strict"):
+        assert stat.S_IMODE(path.stat().st_mode) == 0o644, path

@@ -27,6 +27,7 @@ import re
 import shlex
 import signal
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -62,7 +63,7 @@ from tests.service.helpers import frame_json, random_sequence
 
 SERVICES = {"api", "redis", "nginx", "prometheus", "grafana"}
 PUBLISHED = {
-    "nginx": ["127.0.0.1:8000:8080"],
+    "nginx": ["127.0.0.1:8080:8080"],
     "prometheus": ["127.0.0.1:9090:9090"],
     "grafana": ["127.0.0.1:3000:3000"],
 }
@@ -150,6 +151,57 @@ def test_published_ports_are_loopback_only(services: dict[str, Any]) -> None:
         assert all(str(p).startswith("127.0.0.1:") for p in ports)
 
 
+def test_no_published_port_is_the_one_make_serve_listens_on(
+    services: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    for name in [n for n in os.environ if n.startswith("CURVE_")]:
+        monkeypatch.delenv(name)
+    serve_port = Settings().port  # `make serve` runs `curve serve` with the defaults
+    host_ports = {int(p.split(":")[1]) for s in services.values() for p in s.get("ports", [])}
+    assert serve_port not in host_ports, "the stack and `make serve` could not run side by side"
+
+
+def test_grafana_has_no_default_password_and_compose_refuses_to_start_without_one(
+    services: dict[str, Any],
+) -> None:
+    password = environment(services["grafana"])["GF_SECURITY_ADMIN_PASSWORD"]
+    # `${VAR:?message}`: compose stops with the message when VAR is unset or empty.
+    assert re.fullmatch(r"\$\{GRAFANA_ADMIN_PASSWORD:\?[^}]+\}", password), password
+    # No secret anywhere with a default value (`${VAR:-x}`, `${VAR-x}`) or written in.
+    text = COMPOSE.read_text()
+    for name, operator in re.findall(r"\$\{(\w+)(:?[-?]|\})", text):
+        if re.search(r"PASSWORD|SECRET|TOKEN|KEY", name):
+            assert operator in (":?", "?"), (name, operator)
+    assert "GF_SECURITY_ADMIN_PASSWORD: admin" not in text
+
+
+def healthcheck_commands(services: dict[str, Any]) -> dict[str, list[str]]:
+    """The api's health check in compose and the image's, as argv lists."""
+    compose_test = services["api"]["healthcheck"]["test"]
+    assert compose_test[0] == "CMD"
+    runtime = stages(DOCKERFILE)[-1]
+    image = [args for keyword, args in runtime if keyword == "HEALTHCHECK"][-1]
+    return {"compose": compose_test[1:], "image": json.loads(image.split(" CMD ", 1)[1])}
+
+
+def test_the_health_checks_ask_the_port_curve_port_names(
+    services: dict[str, Any], backend: tuple[int, list[str]]
+) -> None:
+    """Run as the container would, against a server on another port than 8000: each check
+    passes when CURVE_PORT names that port, and fails when nothing listens there."""
+    port, seen = backend
+    for name, argv in healthcheck_commands(services).items():
+        assert argv[0] == "python"
+        command = [sys.executable, "-S", *argv[1:]]  # stdlib only: no site-packages to load
+        env = {"PATH": os.environ["PATH"], "CURVE_PORT": str(port)}
+        done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=30)
+        assert done.returncode == 0, (name, done.stderr)
+        assert seen[-1] == "/health/ready", name
+        env["CURVE_PORT"] = str(free_port())  # nothing there
+        done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=30)
+        assert done.returncode != 0, name
+
+
 def test_every_service_has_a_health_check_and_starts_after_what_it_needs(
     services: dict[str, Any],
 ) -> None:
@@ -219,7 +271,8 @@ def test_nginx_balances_round_robin_over_the_api_name(services: dict[str, Any]) 
     assert host == "api" and host in services and int(port) == API_PORT
     listen = re.search(r"listen\s+(\d+);", conf)
     assert listen is not None
-    assert services["nginx"]["ports"] == [f"127.0.0.1:8000:{listen.group(1)}"]
+    (published,) = PUBLISHED["nginx"]
+    assert services["nginx"]["ports"] == [f"{published.rsplit(':', 1)[0]}:{listen.group(1)}"]
 
 
 class _Backend(http.server.BaseHTTPRequestHandler):
