@@ -65,14 +65,15 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/FrameResponse'
-        '401':
-          description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
+        '400':
+          description: 'Malformed request: the body is not JSON, or not UTF-8 (UTF-16 and UTF-32 are refused);
+            or, with keys set, more than one API key header (WWW-Authenticate: invalid_request)'
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-        '400':
-          description: 'Malformed request: the body is not JSON, or not UTF-8 (UTF-16 and UTF-32 are refused)'
+        '401':
+          description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:
             application/problem+json:
               schema:
@@ -156,6 +157,13 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/SessionInfo'
+        '400':
+          description: 'Malformed request: the body is not JSON, or not UTF-8 (UTF-16 and UTF-32 are refused);
+            or, with keys set, more than one API key header (WWW-Authenticate: invalid_request)'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '401':
           description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:
@@ -212,6 +220,13 @@ paths:
       responses:
         '204':
           description: Successful Response
+        '400':
+          description: 'Malformed request: the body is not JSON, or not UTF-8 (UTF-16 and UTF-32 are refused);
+            or, with keys set, more than one API key header (WWW-Authenticate: invalid_request)'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '401':
           description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:
@@ -285,6 +300,13 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/SessionGraph'
+        '400':
+          description: 'Malformed request: the body is not JSON, or not UTF-8 (UTF-16 and UTF-32 are refused);
+            or, with keys set, more than one API key header (WWW-Authenticate: invalid_request)'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '401':
           description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:
@@ -350,14 +372,15 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/PredictResponse'
-        '401':
-          description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
+        '400':
+          description: 'Malformed request: the body is not JSON, or not UTF-8 (UTF-16 and UTF-32 are refused);
+            or, with keys set, more than one API key header (WWW-Authenticate: invalid_request)'
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-        '400':
-          description: 'Malformed request: the body is not JSON, or not UTF-8 (UTF-16 and UTF-32 are refused)'
+        '401':
+          description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:
             application/problem+json:
               schema:
@@ -400,6 +423,13 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ModelInfo'
+        '400':
+          description: 'Malformed request: the body is not JSON, or not UTF-8 (UTF-16 and UTF-32 are refused);
+            or, with keys set, more than one API key header (WWW-Authenticate: invalid_request)'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '401':
           description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:
@@ -444,6 +474,13 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ModelMetadata'
+        '400':
+          description: 'Malformed request: the body is not JSON, or not UTF-8 (UTF-16 and UTF-32 are refused);
+            or, with keys set, more than one API key header (WWW-Authenticate: invalid_request)'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '401':
           description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:
@@ -503,6 +540,13 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ModelMetadata'
+        '400':
+          description: 'Malformed request: the body is not JSON, or not UTF-8 (UTF-16 and UTF-32 are refused);
+            or, with keys set, more than one API key header (WWW-Authenticate: invalid_request)'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '401':
           description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:
@@ -556,6 +600,13 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ModelReady'
+        '400':
+          description: 'Malformed request: the body is not JSON, or not UTF-8 (UTF-16 and UTF-32 are refused);
+            or, with keys set, more than one API key header (WWW-Authenticate: invalid_request)'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '401':
           description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:
@@ -615,6 +666,13 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ModelReady'
+        '400':
+          description: 'Malformed request: the body is not JSON, or not UTF-8 (UTF-16 and UTF-32 are refused);
+            or, with keys set, more than one API key header (WWW-Authenticate: invalid_request)'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '401':
           description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
           content:

@@ -8,7 +8,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -21,7 +21,13 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start_server(checkpoint: Path, port: int, **env: str) -> subprocess.Popen[bytes]:
+def start_server(
+    checkpoint: Path,
+    port: int,
+    *,
+    preexec_fn: Callable[[], None] | None = None,
+    **env: str,
+) -> subprocess.Popen[bytes]:
     environ = {k: v for k, v in os.environ.items() if not k.startswith("CURVE_")}
     # No load balancer routes to a test's server: no lame duck, unless the test sets one.
     environ.update(CURVE_CHECKPOINT=str(checkpoint), CURVE_LOG_LEVEL="warning")
@@ -40,6 +46,7 @@ def start_server(checkpoint: Path, port: int, **env: str) -> subprocess.Popen[by
         env=environ,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
+        preexec_fn=preexec_fn,
     )
 
 

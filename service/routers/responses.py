@@ -8,7 +8,8 @@ from service.errors import PROBLEM_MEDIA_TYPE
 from service.schemas.problem import Problem
 
 _DESCRIPTIONS = {
-    400: "Malformed request: the body is not JSON, or not UTF-8 (UTF-16 and UTF-32 are refused)",
+    400: "Malformed request: the body is not JSON, or not UTF-8 (UTF-16 and UTF-32 are refused); "
+    "or, with keys set, more than one API key header (WWW-Authenticate: invalid_request)",
     401: "No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)",
     404: "Unknown session (or, under /v2, unknown model or version)",
     409: "frame_index not after the session's last frame",
@@ -36,5 +37,5 @@ def problems(*statuses: int) -> dict[int | str, dict[str, Any]]:
     }
 
 
-AUTH = (401,)
+AUTH = (400, 401)  # 400: two credentials (RFC 6750 invalid_request)
 BODY = (400, 413, 422)  # what a route that takes a JSON body may refuse it with

@@ -20,7 +20,13 @@ from fastapi.testclient import TestClient
 
 from service.main import create_app
 from service.middleware import ConcurrencyLimitMiddleware
-from service.server import BACKSTOP_S, GuardedHttpToolsProtocol, uvicorn_config
+from service.server import (
+    BACKSTOP_S,
+    ConnectionPool,
+    GuardedHttpToolsProtocol,
+    refuse_new_handshakes,
+    uvicorn_config,
+)
 from service.settings import Settings
 from tests.live_server import live_server
 from tests.service.helpers import frame_json, random_sequence
@@ -407,31 +413,104 @@ class KeyHolder(threading.Thread):
                 index += 1
 
 
+@pytest.fixture(scope="module")
+def defaults(checkpoint_path: Path) -> Iterator[str]:
+    """A server with the default connection limits (a key set; no read timeout in the way)."""
+    env = {"CURVE_API_KEYS": "k-flood", "CURVE_READ_TIMEOUT_S": "60"}
+    with live_server(checkpoint_path, **env) as url:
+        yield url
+
+
 @pytest.mark.slow
-def test_idle_connections_cannot_lock_out_a_key_holder_or_readiness(checkpoint_path: Path) -> None:
+def test_idle_connections_cannot_lock_out_a_key_holder_or_readiness(defaults: str) -> None:
     """1,500 silent connections (no key needed to open one), with the default limits: none of
     them counts as a request in flight. Then 3,000 more, past CURVE_MAX_CONNECTIONS (4096): the
     longest-waiting are closed, and the client that keeps asking is never one of them."""
-    env = {"CURVE_API_KEYS": "k-flood", "CURVE_READ_TIMEOUT_S": "60"}  # none closed for silence
-    with live_server(checkpoint_path, **env) as url:
-        port = int(url.rsplit(":", 1)[1])
-        holder = KeyHolder(url)
-        holder.start()
-        idle: list[socket.socket] = []
-        try:
-            holder.wait_rounds(2)
-            idle += open_idle(port, 1500)
-            holder.wait_rounds(5)  # the flood held open meanwhile
-            assert closed_by_server(idle) == 0  # within the bound: nothing closed
-            idle += open_idle(port, 3000)
-            holder.wait_rounds(5)
-            evicted = closed_by_server(idle)
-        finally:
-            holder.stop.set()
-            holder.join(10)
-            for sock in idle:
-                sock.close()
-        metrics = httpx.get(f"{url}/metrics", timeout=5).text
+    port = int(defaults.rsplit(":", 1)[1])
+    holder = KeyHolder(defaults)
+    holder.start()
+    idle: list[socket.socket] = []
+    try:
+        holder.wait_rounds(2)
+        idle += open_idle(port, 1500)
+        holder.wait_rounds(5)  # the flood held open meanwhile
+        assert closed_by_server(idle) == 0  # within the bound: nothing closed
+        idle += open_idle(port, 3000)
+        holder.wait_rounds(5)
+        evicted = closed_by_server(idle)
+    finally:
+        holder.stop.set()
+        holder.join(10)
+        for sock in idle:
+            sock.close()
+    metrics = httpx.get(f"{defaults}/metrics", timeout=5).text
     assert set(holder.statuses) == {"model 200", "frame 200", "ready 200"}, holder.statuses
     assert 4500 - 4096 <= evicted <= 4500 - 4096 + 50, evicted  # the flood's oldest, no more
     assert f"curve_connections_evicted_total {float(evicted)}" in metrics
+
+
+@pytest.mark.slow
+def test_a_connection_idle_past_the_clients_expiry_is_still_the_servers(defaults: str) -> None:
+    """The client library (httpx, as curve_client uses it) drops an idle connection after 5 s;
+    the server keeps one 75 s, so it is never the server that closes a connection a client may
+    still send on (the race in which a request gets no answer)."""
+    client_expiry = httpx.Limits().keepalive_expiry
+    assert client_expiry is not None and Settings().keep_alive_s > 10 * client_expiry
+    with connect(int(defaults.rsplit(":", 1)[1])) as sock:
+        sock.sendall(get("/health/live"))
+        assert read_response(sock)[0] == 200
+        time.sleep(client_expiry + 0.5)
+        sock.sendall(get("/health/live"))  # on the same connection, idle past the expiry
+        assert read_response(sock)[0] == 200
+
+
+# --------------------------------------------------------------------------- in process
+class Waiter:
+    """A stand-in connection for :class:`ConnectionPool`: records being closed."""
+
+    def __init__(self, name: str, closed: list[str]) -> None:
+        self.name, self._closed = name, closed
+
+    def evict(self) -> None:
+        self._closed.append(self.name)
+
+
+def test_the_pool_closes_the_connection_that_has_waited_longest() -> None:
+    evicted: list[str] = []
+    pool = ConnectionPool(3, on_evict=lambda: evicted.append("counted"))
+    closed: list[str] = []
+    a, b, c, d, e = (Waiter(n, closed) for n in "abcde")
+    for conn in (a, b, c):
+        pool.opened(conn)  # type: ignore[arg-type]
+    pool.busy(a)  # type: ignore[arg-type]  # a's request is being handled
+    pool.waiting(b)  # type: ignore[arg-type]  # b was answered: it waits again, from now
+    pool.opened(d)  # type: ignore[arg-type]
+    assert closed == ["c"] and len(pool) == 3  # c has waited longest; a is busy
+    pool.closing(d)  # type: ignore[arg-type]  # d had its last answer: first to go
+    pool.opened(e)  # type: ignore[arg-type]
+    assert closed == ["c", "d"]
+    pool.busy(b)  # type: ignore[arg-type]
+    pool.busy(e)  # type: ignore[arg-type]
+    f = Waiter("f", closed)
+    pool.opened(f)  # type: ignore[arg-type]
+    assert closed == ["c", "d", "f"]  # every other one busy: the newcomer is the one closed
+    assert evicted == ["counted"] * 3 and len(pool) == 3
+    pool.closed(a)  # type: ignore[arg-type]
+    assert len(pool) == 2
+
+
+def test_a_listener_that_refuses_new_handshakes_still_serves_its_connections() -> None:
+    with socket.create_server(("127.0.0.1", 0)) as listener:
+        port = listener.getsockname()[1]
+        with socket.create_connection(("127.0.0.1", port), timeout=5) as before:
+            before.sendall(b"sent")
+            assert refuse_new_handshakes(listener)
+            late = socket.socket()
+            late.settimeout(0.3)
+            with late, pytest.raises(TimeoutError):  # its SYN is dropped: no connection
+                late.connect(("127.0.0.1", port))
+            accepted, _ = listener.accept()  # the one made before is in the queue, whole
+            with accepted:
+                assert accepted.recv(4) == b"sent"
+                accepted.sendall(b"back")
+                assert before.recv(4) == b"back"
