@@ -177,8 +177,9 @@ class ConnectionPool:
 
     def closing(self, connection: GuardedHttpToolsProtocol) -> None:
         """The connection has had its last answer: the first to go if room is needed."""
-        self._waiting[connection] = None
-        self._waiting.move_to_end(connection, last=False)
+        if connection in self._open:
+            self._waiting[connection] = None
+            self._waiting.move_to_end(connection, last=False)
 
     def closed(self, connection: GuardedHttpToolsProtocol) -> None:
         self._open.discard(connection)
@@ -577,7 +578,11 @@ class DrainingServer(uvicorn.Server):
                 config=config, server_state=state, app_state=self.lifespan.state
             )
 
-        await asyncio.get_running_loop().connect_accepted_socket(protocol, connection)
+        try:
+            await asyncio.get_running_loop().connect_accepted_socket(protocol, connection)
+        except OSError as exc:  # the client gave up meanwhile
+            log.debug("a connection taken from the accept queue failed: %s", exc)
+            connection.close()
 
 
 def _eviction_counter(app: FastAPI) -> Callable[[], None] | None:
