@@ -305,7 +305,7 @@ class GuardedHttpToolsProtocol(HttpToolsProtocol):
         super().connection_lost(exc)
 
     def _close_now(self) -> None:
-        """Close without lingering: nothing of this connection's is waiting to be read."""
+        """Close without lingering: no answer of this connection's is there to protect."""
         self._stop_read_timer()
         if self._socket is not None and not self._socket.is_closing():
             self._socket.close()
