@@ -47,7 +47,7 @@ RUN groupadd --system --gid 10001 curve \
 COPY --from=build /opt/venv /opt/venv
 # The shipped checkpoint, owned by root and read-only to the service (it verifies the sha256
 # beside the weights at start-up).
-COPY weights/curve-v2.json weights/curve-v2.safetensors /app/weights/
+COPY weights/curve-v3.json weights/curve-v3.safetensors /app/weights/
 
 # CURVE_CHECKPOINT is absolute: the default (weights/ beside the source) is not in the image.
 # The service writes nothing, so no byte-code either (site-packages is root's).
@@ -56,7 +56,7 @@ ENV PATH=/opt/venv/bin:$PATH \
     PYTHONUNBUFFERED=1 \
     CURVE_HOST=0.0.0.0 \
     CURVE_PORT=8000 \
-    CURVE_CHECKPOINT=/app/weights/curve-v2
+    CURVE_CHECKPOINT=/app/weights/curve-v3
 WORKDIR /app
 USER 10001:10001
 EXPOSE 8000

@@ -32,7 +32,7 @@ $(VENV)/.dev: requirements/dev.lock pyproject.toml | $(BIN)/python
 install-serve: $(VENV)/.serve
 install: $(VENV)/.dev
 
-# Serves CURVE_CHECKPOINT (default weights/curve-v2) on CURVE_HOST:CURVE_PORT
+# Serves CURVE_CHECKPOINT (default weights/curve-v3) on CURVE_HOST:CURVE_PORT
 # (default 127.0.0.1:8000) with the in-process session store; every CURVE_* variable applies.
 serve: $(VENV)/.serve
 	$(BIN)/curve serve

@@ -1011,8 +1011,9 @@ components:
           - type: 'null'
           title: Shift Score
           description: how far the window's frame embeddings lie from the training distribution (mean
-            Mahalanobis distance per dimension; about 1 on source-like scenes); null for a checkpoint
-            without a shift density. The drift monitor watches it.
+            squared Mahalanobis distance per dimension; the checkpoint's reference gives its source quantiles,
+            and above its 99th percentile the prediction is uncertain); null for a checkpoint without
+            a shift density. The drift monitor watches it.
         uncertain:
           type: boolean
           title: Uncertain
@@ -1402,8 +1403,9 @@ components:
           - type: 'null'
           title: Shift Score
           description: how far the window's frame embeddings lie from the training distribution (mean
-            Mahalanobis distance per dimension; about 1 on source-like scenes); null for a checkpoint
-            without a shift density. The drift monitor watches it.
+            squared Mahalanobis distance per dimension; the checkpoint's reference gives its source quantiles,
+            and above its 99th percentile the prediction is uncertain); null for a checkpoint without
+            a shift density. The drift monitor watches it.
         uncertain:
           type: boolean
           title: Uncertain

@@ -23,6 +23,19 @@ from curve_lab.results import EvaluationReport
 log = logging.getLogger(__name__)
 
 
+def _keep_in_part(model: Path, key: tuple[str, int], figures: dict) -> None:
+    """A run model's figures also go into its own part (``<part>/models/<model>``), so merging
+    the parts again (``curve report``) keeps them."""
+    part = model.parent.parent / "evaluation.json"
+    if model.parent.name != "models" or not part.is_file():
+        return
+    report = EvaluationReport.from_dict(json.loads(part.read_text()))
+    for run in report.runs:
+        if (run.variant, run.seed) == key:
+            run.diagnostics = figures
+    publish(finalise(report), part.parent, None)
+
+
 def diagnose_report(
     report_path: Path, models: Sequence[Path], checkpoint: Path | None = None
 ) -> EvaluationReport:
@@ -44,6 +57,7 @@ def diagnose_report(
             raise ValueError(f"{path}: no run {key[0]} seed {key[1]} in {report_path}")
         figures = diagnose(loaded.model, sets)
         runs[key].diagnostics = figures
+        _keep_in_part(path, key, figures)
         log.info("%s seed %d: cue logit effect %.3f", key[0], key[1], figures["cue_logit_effect"])
         if checkpoint is not None and path == checkpoint:
             update_checkpoint_meta(checkpoint, **checkpoint_blocks(figures, sets))

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import fields
+from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -50,7 +50,7 @@ def _train_config(provenance: dict[str, Any]) -> TrainConfig:
     return TrainConfig(**values)
 
 
-class _Benchmarks:
+class Benchmarks:
     """Each protocol's benchmark generated once, however many models share it."""
 
     def __init__(self) -> None:
@@ -79,9 +79,9 @@ def _run(checkpoint: Checkpoint, bench: Benchmark, calibration: dict[str, Any]) 
     return Run(variant, seed, model, result, checkpoint.config.tau, test, shifted, calibration)
 
 
-def posthoc_models(paths: list[Path]) -> None:
+def posthoc_models(paths: list[Path], benchmarks: Benchmarks | None = None) -> None:
     """Fit every model's post-hoc outputs in place and update its part's report."""
-    benchmarks = _Benchmarks()
+    benchmarks = benchmarks or Benchmarks()
     for path in paths:
         checkpoint = load_checkpoint(path)
         bench = benchmarks.get(checkpoint)
@@ -113,17 +113,24 @@ def _update_report(part: Path, run: Run) -> None:
     publish(finalise(report), part, None)
 
 
-def ship(path: Path, out: Path, *, dota: bool = True, diagnostics: bool = True) -> dict[str, Any]:
+def ship(
+    path: Path,
+    out: Path,
+    *,
+    dota: bool = True,
+    diagnostics: bool = True,
+    benchmarks: Benchmarks | None = None,
+) -> dict[str, Any]:
     """The shipped checkpoint ``out`` from a run model whose post-hoc outputs are fitted."""
     checkpoint = load_checkpoint(path)
     calibration = checkpoint.meta.get("calibration")
     if calibration is None or checkpoint.model.density is None:
         raise ValueError(f"{path} has no fitted post-hoc outputs: run `curve posthoc` on it")
     prov = checkpoint.meta["provenance"]
-    bench = _Benchmarks().get(checkpoint)
+    bench = (benchmarks or Benchmarks()).get(checkpoint)
     run = _run(checkpoint, bench, calibration)
-    job = TrainJob(out, prov["protocol"], run.seed, _sizes(prov), _train_config(prov), dota,
-                   diagnostics)  # fmt: skip
+    train = replace(_train_config(prov), seed=run.seed)  # the run's seed, as fit() used it
+    job = TrainJob(out, prov["protocol"], run.seed, _sizes(prov), train, dota, diagnostics)
     meta = shipped_meta(run, bench, job, run.result.seconds)
     meta["provenance"]["shipped_from"] = str(path)
     meta["provenance"]["variant"] = checkpoint.name

@@ -41,15 +41,16 @@ def _arguments(parser: argparse.ArgumentParser) -> None:
 def _run(args: argparse.Namespace) -> int:
     import torch
 
-    from curve_lab.finalise import posthoc_models, ship
+    from curve_lab.finalise import Benchmarks, posthoc_models, ship
 
     if args.threads:
         torch.set_num_threads(args.threads)
     if not args.models and args.ship is None:
         raise SystemExit("curve posthoc: give run models to fit, or --ship MODEL OUT")
-    posthoc_models(args.models)
+    benchmarks = Benchmarks()  # generated once for every model of the same protocol
+    posthoc_models(args.models, benchmarks)
     if args.ship is not None:
-        ship(args.ship[0], args.ship[1], dota=args.dota)
+        ship(args.ship[0], args.ship[1], dota=args.dota, benchmarks=benchmarks)
     return 0
 
 

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # After scripts/retrain-v3.sh: fit every saved run model's post-hoc outputs (calibration on
-# validation, shift density on train; `curve posthoc`), ship CURVE seed 0 as weights/curve-v3,
+# validation, shift density on train; `curve posthoc`), ship the CURVE seed with the best validation AUC (seed 1) as weights/curve-v3,
 # merge the parts into reports/v3, measure the cue diagnostics on every model, plot, and run the
 # behavioural suite on the shipped checkpoint. Every step rewrites its outputs; rerun freely.
 # The paper's CURVE (curve-v2's seeds, variant curve_paper) is imported first by
@@ -11,9 +11,9 @@ curve=".venv/bin/curve"
 parts=reports/v3/parts
 models=$(ls $parts/*/models/*.json)
 "$curve" posthoc --threads 1 $models
-"$curve" posthoc --threads 1 --ship $parts/curve-seed0/models/curve-seed0 weights/curve-v3
+"$curve" posthoc --threads 1 --ship $parts/curve-seed1/models/curve-seed1 weights/curve-v3
 "$curve" report $parts/*/evaluation.json --out reports/v3 --checkpoint weights/curve-v3
-others=$(ls $parts/*/models/*.json | grep -v "/curve-seed0.json")
+others=$(ls $parts/*/models/*.json | grep -v "/curve-seed1.json")
 "$curve" diagnose reports/v3/evaluation.json --models $others --checkpoint weights/curve-v3
 "$curve" plot reports/v3/evaluation.json --out reports/v3/plots
 "$curve" bench behaviour weights/curve-v3 --json reports/v3/behaviour.json | tee reports/v3/behaviour.md

@@ -10,7 +10,7 @@ from pydantic import Field, ValidationInfo, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 # The shipped checkpoint, next to the package (the repository's weights/ folder).
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "weights" / "curve-v2"
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "weights" / "curve-v3"
 
 
 class Settings(BaseSettings):

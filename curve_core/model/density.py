@@ -3,8 +3,9 @@
 A class-conditional Gaussian with one shared covariance over the frame-level graph embeddings
 ``g_t`` (the temporal module's input), fitted after training on the training split (the
 Mahalanobis detector of Lee et al., 2018). A frame's distance is the smallest squared
-Mahalanobis distance to a class mean, divided by the embedding size ``D`` so that frames like
-the training ones score about 1; a window's score is the mean over its valid frames.
+Mahalanobis distance to a class mean, divided by the embedding size ``D``; a window's score is
+the mean over its valid frames. The scale depends on how many directions the embeddings use
+(ReLU outputs leave many near zero), so a checkpoint's reference states its source quantiles.
 """
 
 from __future__ import annotations

@@ -38,9 +38,10 @@ PROBABILITY = (
 )
 UNCERTAINTY = "aleatoric: mean over classes of exp(logvar / 2) of the logit head"
 SHIFT_SCORE = (
-    "how far the window's frame embeddings lie from the training distribution (mean "
-    "Mahalanobis distance per dimension; about 1 on source-like scenes); null for a "
-    "checkpoint without a shift density. The drift monitor watches it."
+    "how far the window's frame embeddings lie from the training distribution (mean squared "
+    "Mahalanobis distance per dimension; the checkpoint's reference gives its source quantiles, "
+    "and above its 99th percentile the prediction is uncertain); null for a checkpoint without "
+    "a shift density. The drift monitor watches it."
 )
 UNCERTAIN = (
     "the expected error rate min(p, 1 - p) exceeds the checkpoint's stated level, or the "

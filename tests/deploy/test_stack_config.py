@@ -503,10 +503,10 @@ def test_dockerfile_is_multi_stage_cpu_torch_non_root_with_a_health_check() -> N
     user = last("USER").split(":")[0]
     assert user not in ("root", "0")
     copies = [args.split() for k, args in runtime if k == "COPY"]
-    weights = next(c for c in copies if "weights/curve-v2.safetensors" in c)
-    assert "weights/curve-v2.json" in weights and weights[-1] == "/app/weights/"
+    weights = next(c for c in copies if "weights/curve-v3.safetensors" in c)
+    assert "weights/curve-v3.json" in weights and weights[-1] == "/app/weights/"
     env = " ".join(args for k, args in runtime if k == "ENV")
-    assert "CURVE_HOST=0.0.0.0" in env and "CURVE_CHECKPOINT=/app/weights/curve-v2" in env
+    assert "CURVE_HOST=0.0.0.0" in env and "CURVE_CHECKPOINT=/app/weights/curve-v3" in env
     assert "/health/ready" in last("HEALTHCHECK")
     assert json.loads(last("ENTRYPOINT")) == ["curve", "serve"]
 
@@ -558,7 +558,7 @@ def test_dockerignore_lets_in_what_the_image_copies_and_nothing_else() -> None:
         files = [path] if path.is_file() else [p for p in path.rglob("*") if p.is_file()]
         copied += [p.relative_to(ROOT).as_posix() for p in files]
     copied = [p for p in copied if "__pycache__" not in p and not p.endswith(".pyc")]
-    assert "weights/curve-v2.safetensors" in copied
+    assert "weights/curve-v3.safetensors" in copied
     assert [p for p in copied if ignored(p, patterns)] == []
     for kept_out in (
         ".venv/bin/python",
