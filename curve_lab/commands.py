@@ -71,6 +71,7 @@ BENCHES = {
     "generator-speed": "curve_lab.bench.generator_speed",
     "training-probe": "curve_lab.bench.training_probe",
     "readout-probe": "curve_lab.bench.readout_probe",
+    "behaviour": "curve_lab.bench.behaviour",
 }
 
 
