@@ -1,9 +1,11 @@
 """Median latency of one frame's encoding and of the temporal step (prints a table).
 
-    python -m curve_lab.bench.model_latency [--compile] [--repeats 300]
+    python -m curve_lab.bench.model_latency [--compile] [--repeats 300] [--checkpoints A B ...]
 
 Objects are detections; each frame also carries the checkpoint's 4 anchors. The model is the
-shipped configuration with random weights (latency does not depend on the weights' values).
+default configuration with random weights (latency does not depend on the weights' values), or
+each of ``--checkpoints`` side by side (a fitted shift density and a calibration cost their
+share of the temporal step only there).
 Figures on a shared machine are noisy: compare rows of one run, not runs of different days.
 """
 
@@ -13,9 +15,11 @@ import argparse
 import statistics
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import torch
 
+from curve_core.checkpoint import load_checkpoint
 from curve_core.config import CurveConfig
 from curve_core.model.curve import CurveModel
 
@@ -46,26 +50,45 @@ def main() -> None:
     )
     parser.add_argument("--compile", action="store_true", help="also time torch.compile")
     parser.add_argument("--repeats", type=int, default=300)
+    parser.add_argument(
+        "--checkpoints", nargs="*", default=[], help="checkpoints to time (default: random weights)"
+    )
     args = parser.parse_args()
     torch.manual_seed(0)
-    config = CurveConfig()
-    model = CurveModel(config).eval()
-    modes: dict[str, Callable] = {"eager": model.encode_frames}
-    if args.compile:
-        modes["compiled"] = torch.compile(model.encode_frames, dynamic=True)
-    window = torch.randn(1, config.window, model.embedding_dim)
-    full = torch.ones(1, config.window, dtype=torch.bool)
+    models = {"random": CurveModel(CurveConfig()).eval()}
+    if args.checkpoints:
+        models = {Path(p).name: load_checkpoint(p).model.eval() for p in args.checkpoints}
+    config = next(iter(models.values())).config
     print(f"torch {torch.__version__}, window T={config.window}, anchors={config.num_anchors}")
-    print(f"{'objects':>7} {'threads':>7} {'mode':>9} {'encode ms':>10} {'temporal ms':>12}")
+    print(f"{'model':>10} {'objects':>7} {'threads':>7} {'mode':>9} {'encode ms':>10} "
+          f"{'temporal ms':>12}")  # fmt: skip
     for threads in (1, 2):
         torch.set_num_threads(threads)
         for objects in (12, 50):
             x, mask = frame(objects, config.num_anchors)
-            with torch.inference_mode():
-                temporal = median_ms(lambda: model.temporal(window, full), args.repeats)
-                for mode, encode in modes.items():
-                    ms = median_ms(lambda e=encode, x=x, m=mask: e(x, m), args.repeats)
-                    print(f"{objects:>7} {threads:>7} {mode:>9} {ms:>10.3f} {temporal:>12.3f}")
+            for name, model in models.items():
+                _time(name, model, x, mask, objects, threads, args)
+
+
+def _time(
+    name: str,
+    model: CurveModel,
+    x: torch.Tensor,
+    mask: torch.Tensor,
+    objects: int,
+    threads: int,
+    args: argparse.Namespace,
+) -> None:
+    modes: dict[str, Callable] = {"eager": model.encode_frames}
+    if args.compile:
+        modes["compiled"] = torch.compile(model.encode_frames, dynamic=True)
+    window = torch.randn(1, model.config.window, model.embedding_dim)
+    full = torch.ones(1, model.config.window, dtype=torch.bool)
+    with torch.inference_mode():
+        temporal = median_ms(lambda: model.temporal(window, full), args.repeats)
+        for mode, encode in modes.items():
+            ms = median_ms(lambda e=encode, x=x, m=mask: e(x, m), args.repeats)
+            print(f"{name:>10} {objects:>7} {threads:>7} {mode:>9} {ms:>10.3f} {temporal:>12.3f}")
 
 
 if __name__ == "__main__":
