@@ -24,6 +24,7 @@ from curve_client.results import (
     FrameResponse,
     ModelInfo,
     PredictResponse,
+    ResponseError,
     SessionGraph,
     SessionInfo,
     decode,
@@ -114,10 +115,20 @@ def send(request: Request, policy: RetryPolicy, rng: random.Random) -> Call[Sent
     return Sent(response, maybe_applied)
 
 
+def _json(response: httpx.Response) -> Any:
+    try:
+        return response.json()
+    except ValueError:  # a success that is not JSON: not this API's answer
+        raise ResponseError(
+            f"{response.request.method} {response.request.url.path}: {response.status_code} "
+            f"with a body that is not JSON ({response.headers.get('content-type')})"
+        ) from None
+
+
 def _result(response: httpx.Response, cls: type[T]) -> T:
     if response.is_error:
         raise problem_error(response)
-    return decode(cls, response.json())
+    return decode(cls, _json(response))
 
 
 def _timeout_header(seconds: float | None) -> dict[str, str] | None:
@@ -191,7 +202,7 @@ def _document(request: Request, policy: RetryPolicy, rng: random.Random) -> Call
     sent = yield from send(request, policy, rng)
     if sent.response.is_error:
         raise problem_error(sent.response)
-    return sent.response.json()
+    return _json(sent.response)
 
 
 def predict(

@@ -18,7 +18,7 @@ from typing import Any
 import httpx
 import pytest
 
-from curve_client import AsyncCurveClient, CurveClient, ProblemError, RetryPolicy
+from curve_client import AsyncCurveClient, CurveClient, ProblemError, ResponseError, RetryPolicy
 from curve_client.errors import retry_after_s
 
 FAST = RetryPolicy(attempts=4, backoff_s=0.001, max_backoff_s=0.002)
@@ -181,3 +181,12 @@ def test_the_async_client_retries_alike() -> None:
 
     assert asyncio.run(post()).uncertainty == 0.5
     assert len(script.requests) == 2
+
+
+def test_a_success_that_is_not_the_document_is_a_response_error() -> None:
+    page = httpx.Response(200, text="<html>hello</html>", headers={"content-type": "text/html"})
+    with client(Script(page, httpx.Response(200, json={"name": "curve"}))) as c:
+        with pytest.raises(ResponseError, match="not JSON"):
+            c.model()
+        with pytest.raises(ResponseError, match=r"ModelInfo: .*version"):
+            c.model()  # JSON, but without the fields a ModelInfo has
