@@ -59,4 +59,5 @@ posthoc = Command(
     "fit saved run models' calibration and shift density, and ship one as a checkpoint",
     _arguments,
     _run,
+    ("train",),
 )

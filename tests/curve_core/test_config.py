@@ -56,9 +56,10 @@ def test_shipped_checkpoint_config_is_version_1() -> None:
     )
 
 
-def test_default_config_is_version_2() -> None:
+def test_default_config_is_version_3() -> None:
     c = CurveConfig()
-    assert c.config_version == 2
+    assert c.config_version == 3 and c.shift_density
+    assert (c.calibration_scale, c.calibration_bias) == (1.0, 0.0)
     assert (c.topk_group, c.tau_selection, c.edge_weight, c.graph_from_means) == (
         "target",
         "fixed",
@@ -71,7 +72,11 @@ def test_default_config_is_version_2() -> None:
 @pytest.mark.parametrize(
     "overrides",
     [
-        {"config_version": 3},
+        {"config_version": 4},
+        {"config_version": 0},
+        {"calibration_scale": 0.0},
+        {"calibration_scale": float("nan")},
+        {"calibration_bias": float("inf")},
         {"topk_group": "row"},
         {"edge_typing": "gumbel"},
         {"type_temperature": 0.0},
@@ -81,6 +86,6 @@ def test_default_config_is_version_2() -> None:
         {"edge_weight": "normalised", "lambda_sparse": 0.0},  # still a fixed tau
     ],
 )
-def test_conflicting_or_invalid_version_2_options_raise(overrides: dict) -> None:
+def test_conflicting_or_invalid_options_raise(overrides: dict) -> None:
     with pytest.raises(ValueError):
         CurveConfig(**overrides)

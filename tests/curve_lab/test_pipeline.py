@@ -15,8 +15,9 @@ from curve_lab.results import EvaluationReport
 from curve_lab.train import TrainConfig
 
 REPO = Path(__file__).resolve().parents[2]
-SHIPPED = REPO / "weights" / "curve-v2"  # the served default
-CHECKPOINTS = [SHIPPED, REPO / "weights" / "curve-v1"]  # v1 stays reproducible
+SHIPPED = REPO / "weights" / "curve-v3"  # the served default
+# v2 and v1 stay reproducible (v2 is also the paper's CURVE of the card's tables)
+CHECKPOINTS = [SHIPPED, REPO / "weights" / "curve-v2", REPO / "weights" / "curve-v1"]
 
 
 @pytest.mark.slow
@@ -36,6 +37,9 @@ def test_smoke_training_run_writes_a_complete_checkpoint(tmp_path: Path) -> None
     assert loaded.meta["provenance"]["epochs_run"] == 2
     assert loaded.meta["reference"]["uncertainty_threshold"] > 0
     assert {"kl_passes_epoch", "low_auc_epochs", "jaccard"} <= set(loaded.meta["health"])
+    assert loaded.version.endswith("+local")  # not the shipped checkpoint
+    assert loaded.meta["calibration"]["method"] in ("platt", "prior_offset")
+    assert loaded.model.density is not None and bool(loaded.model.density.fitted)
 
 
 @pytest.mark.parametrize("path", CHECKPOINTS, ids=lambda p: p.name)
@@ -65,7 +69,13 @@ def test_shipped_checkpoint_has_the_documented_keys() -> None:
     assert {"baselines", "ablations", "cue_effect", "shift_decomposition", "health"} <= set(meta)
     assert set(meta["cue_effect"]["sets"]) == {"cue_independent", "cue_always", "cue_never"}
     assert meta["health"]["jaccard"] == pytest.approx(1.0)
-    assert meta["config"]["config_version"] == 2
+    assert meta["config"]["config_version"] == 3
+    # the post-hoc outputs: a calibration fitted on validation, the shift score's reference
+    assert meta["calibration"]["fitted_on"] == "validation"
+    assert meta["config"]["calibration_scale"] == meta["calibration"]["scale"]
+    assert {"shift", "uncertain_rule"} <= set(meta["reference"])
+    assert meta["metrics"]["posthoc"]["test"]["ece"] <= 0.03
+    assert "served_logit_effect" in meta["cue_effect"]
 
 
 @pytest.mark.slow

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from curve_core.model.curve import CurveModel
+from curve_lab import posthoc
 from curve_lab.metrics import calibration_metrics, expected_calibration_error, separation_auroc
 from curve_lab.posthoc import fit_posthoc, platt_scaling, posthoc_figures
 from curve_lab.train import predict
@@ -67,12 +67,14 @@ def test_fit_posthoc_calibrates_the_model_and_fits_its_density() -> None:
     assert {"shift", "shift_negatives", "uncertainty", "probability"} <= set(figures["shift_auroc"])
 
 
-def test_a_model_that_does_not_rank_falls_back_to_the_prior_offset() -> None:
+def test_a_failed_platt_fit_falls_back_to_the_prior_offset(monkeypatch: pytest.MonkeyPatch) -> None:
+    def refuse(logit: np.ndarray, label: np.ndarray) -> tuple[float, float]:
+        raise ValueError("the validation logits do not rank")
+
+    monkeypatch.setattr(posthoc, "platt_scaling", refuse)
     model = CurveModel(tiny_config(window=4)).eval()
-    val = toy_sequences(32, seed=1, window=4)
-    raw = predict(model, val)
-    flipped = val.subset(list(range(len(val))))
-    flipped.label = torch.as_tensor((raw.logit < np.median(raw.logit)).astype(int))
-    block = fit_posthoc(model, toy_sequences(48, seed=0, window=4), flipped)
+    train = toy_sequences(48, seed=0, window=4)
+    block = fit_posthoc(model, train, toy_sequences(32, seed=1, window=4))
     assert block["method"] == "prior_offset" and block["scale"] == 1.0
     assert block["bias"] == pytest.approx(block["prior_offset"])
+    assert model.config.calibration_bias == pytest.approx(block["prior_offset"])

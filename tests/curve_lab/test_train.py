@@ -46,11 +46,29 @@ def test_reaches_near_perfect_training_accuracy_on_a_toy_task(make_config) -> No
         model,
         data,
         data,
-        TrainConfig(lr=3e-3, weight_decay=0.0, batch_size=16, epochs=75, patience=75),
+        TrainConfig(
+            lr=3e-3, weight_decay=0.0, batch_size=16, epochs=75, patience=75, clutter_augment=False
+        ),
     )  # 4 batches an epoch: 300 steps
     after = predict(model, data).metrics()
     assert after["acc"] >= 0.97, (before, after, result.best_epoch)
     assert after["auc"] >= 0.99
+
+
+@pytest.mark.slow
+def test_counterfactual_training_still_learns_the_toy_task_and_ties_the_pair(make_config) -> None:
+    config = make_config(window=4, dropout=0.1)
+    data = toy_sequences(64, seed=0, window=4)
+    model = CurveModel(config)
+    result = fit(
+        model,
+        data,
+        data,
+        TrainConfig(lr=3e-3, weight_decay=0.0, batch_size=16, epochs=40, patience=40),
+    )
+    assert predict(model, data).metrics()["auc"] >= 0.99, result.best_epoch
+    assert all("cons" in row for row in result.history)
+    assert result.history[-1]["cons"] < 0.01  # the pair's logits are tied
 
 
 def test_sequence_tensors_shapes_and_subset() -> None:

@@ -185,7 +185,7 @@ def test_the_shipped_checkpoint_is_the_default_and_serves() -> None:
     from service.settings import DEFAULT_CHECKPOINT, Settings
 
     assert DEFAULT_CHECKPOINT.with_suffix(".json").is_file(), "the shipped checkpoint is missing"
-    assert DEFAULT_CHECKPOINT.name == "curve-v2"
+    assert DEFAULT_CHECKPOINT.name == "curve-v3"
     settings = Settings()
     assert settings.checkpoint == DEFAULT_CHECKPOINT
     with TestClient(create_app(settings)) as client:
@@ -195,9 +195,17 @@ def test_the_shipped_checkpoint_is_the_default_and_serves() -> None:
         assert {"n", "split", "uncertainty", "collision_probability"} <= set(reference)
         assert len(reference["uncertainty"]["quantiles"]) == 101
         assert isinstance(reference["uncertainty_threshold"], float)
+        assert len(reference["shift"]["quantiles"]) == 101
+        assert set(reference["uncertain_rule"]) == {
+            "error_rate",
+            "shift_quantile",
+            "shift_threshold",
+        }
+        assert client.app.state.engine.monitor.drift.signal == "shift"
         frames = [frame_json(f) for f in random_sequence(9, 2)]
         response = client.post("/v1/predict", json={"frames": frames})
         assert response.status_code == 200, response.text
+        assert response.json()["shift_score"] >= 0
 
 
 def test_a_first_frame_whose_write_fails_gives_its_slot_back(make_client) -> None:
