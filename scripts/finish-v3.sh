@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # After scripts/retrain-v3.sh: fit every saved run model's post-hoc outputs (calibration on
-# validation, shift density on train; `curve posthoc`), ship the CURVE seed with the best validation AUC (seed 1) as weights/curve-v3,
-# merge the parts into reports/v3, measure the cue diagnostics on every model, plot, and run the
-# behavioural suite on the shipped checkpoint. Every step rewrites its outputs; rerun freely.
+# validation, shift density on train; `curve posthoc`), ship the CURVE seed with the best
+# validation AUC (seed 1) as weights/curve-v3, merge the parts into reports/v3, measure the cue
+# diagnostics on every model (kept in each part too), plot, and run the behavioural suite on
+# the shipped checkpoint. Every step rewrites its outputs; rerun freely.
 # The paper's CURVE (curve-v2's seeds, variant curve_paper) is imported first by
 # scripts/import-paper-curve.py.
 set -euo pipefail

@@ -105,8 +105,13 @@ def test_every_response_conforms_to_openapi_yaml(case: schemathesis.Case, server
 @pytest.mark.slow
 @keyed_schema.parametrize()
 def test_generated_keys_get_a_conforming_401(case: schemathesis.Case, keyed_server: str) -> None:
-    """With keys on, the fuzzer's own (random or missing) credentials never get through."""
+    """With keys on, the fuzzer's own (random or missing) credentials never get through: 401,
+    or, when it sent both credential headers, 400 if both are credentials (two are refused)."""
     response = case.call_and_validate(base_url=keyed_server, checks=CHECKS)
     if case.path.startswith(SECURED):
-        assert response.status_code == 401, (case.method, case.path, response.status_code)
+        sent = {k.lower() for k in (case.headers or {})} & {"x-api-key", "authorization"}
+        allowed = {400, 401} if len(sent) > 1 else {401}
+        assert response.status_code in allowed, (case.method, case.path, response.status_code)
+        if response.status_code == 400:
+            return
         assert response.headers["www-authenticate"]
