@@ -17,6 +17,7 @@ import torch
 from torch import Tensor
 
 from curve_core.features import CATEGORY_INDEX, NUM_GEOMETRY
+from curve_core.model.outputs import collision_logit
 from curve_lab.dataset import SequenceTensors
 
 CLUTTER_CATEGORIES = ("light", "sign")
@@ -86,11 +87,6 @@ def resample_clutter(
     added = _moved(picked[:, None].expand(s, t, k, d), velocity, steps)
     x = torch.cat([batch.x * keep[..., None], added * present[..., None]], dim=2)
     return SequenceTensors(x, torch.cat([keep, present], dim=2), batch.frame_mask, batch.label)
-
-
-def collision_logit(logits_mu: Tensor) -> Tensor:
-    """The logit of the collision probability, ``(B, 2) -> (B,)``."""
-    return logits_mu[:, 1] - logits_mu[:, 0]
 
 
 def consistency_loss(logits: Tensor, edited_logits: Tensor) -> Tensor:

@@ -118,8 +118,7 @@ def predict(
             x = torch.from_numpy(add_box_noise(x.numpy(), noise_sigma, rng, detections.numpy()))
         output, _ = model(x, batch.node_mask, batch.frame_mask)
         out["p"].append(output.prediction.probability.numpy())
-        logits = output.prediction.logits_mu
-        out["z"].append((logits[:, 1] - logits[:, 0]).numpy())
+        out["z"].append(output.prediction.logit.numpy())
         out["u"].append(output.prediction.uncertainty.numpy())
         if output.prediction.shift is not None:
             out["s"].append(output.prediction.shift.numpy())

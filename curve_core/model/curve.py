@@ -32,7 +32,13 @@ from curve_core.model.density import EmbeddingDensity
 from curve_core.model.graph_builders import NUM_RULE_RELATIONS, dense_relations, rule_relations
 from curve_core.model.intervention import PrototypeIntervention, UncertaintyGate, relation_sigma
 from curve_core.model.node_encoder import VariationalNodeEncoder, reparameterise
-from curve_core.model.outputs import CurveOutput, FrameEncoding, Posteriors, Prediction
+from curve_core.model.outputs import (
+    CurveOutput,
+    FrameEncoding,
+    Posteriors,
+    Prediction,
+    collision_logit,
+)
 from curve_core.model.pooling import SAGPoolReadout
 from curve_core.model.relation_encoder import VariationalRelationEncoder
 from curve_core.model.rgcn import RelationalGraphConv, incoming_matrix
@@ -160,7 +166,7 @@ class CurveModel(nn.Module):
         if c.calibration_scale == 1.0 and c.calibration_bias == 0.0:
             probability = torch.softmax(logits_mu, dim=-1)[:, 1]
         else:  # Platt scaling of the collision logit, fitted on validation
-            logit = logits_mu[:, 1] - logits_mu[:, 0]
+            logit = collision_logit(logits_mu)
             probability = torch.sigmoid(c.calibration_scale * logit + c.calibration_bias)
         fitted = self.density is not None and bool(self.density.fitted)
         return Prediction(

@@ -96,6 +96,12 @@ class FrameEncoding:
         return FrameEncoding(**{k: getattr(self, k)[index] for k in self.__dataclass_fields__})
 
 
+def collision_logit(logits_mu: Tensor) -> Tensor:
+    """The logit of the collision probability, ``z = logits_mu[:, 1] - logits_mu[:, 0]``:
+    ``(B, 2) -> (B,)``."""
+    return logits_mu[:, 1] - logits_mu[:, 0]
+
+
 @dataclass
 class Prediction:
     """Sequence-level output of :meth:`CurveModel.temporal`.
@@ -119,7 +125,7 @@ class Prediction:
     @property
     def logit(self) -> Tensor:
         """The uncalibrated collision logit ``z``, ``(B,)``."""
-        return self.logits_mu[:, 1] - self.logits_mu[:, 0]
+        return collision_logit(self.logits_mu)
 
 
 @dataclass
