@@ -228,11 +228,14 @@ def fit(
             best_state, best_key, best_epoch = copy.deepcopy(model.state_dict()), key, epoch
         elapsed = time.monotonic() - start
         left = elapsed / epoch * (config.epochs - epoch)
+        # One class in validation has no AUC: selection runs on accuracy, and the log says so.
+        one_class = math.isnan(val_metrics["auc"])
+        shown = f"n/a (one class; acc {val_auc:.4f})" if one_class else f"{val_auc:.4f}"
         progress(
             f"epoch {epoch}/{config.epochs} loss {row['total']:.4f} (pred {row['pred']:.4f} "
             f"unc {row['unc']:.4f} div {row['div']:.3f} kl {row['kl']:.3f} "
             f"cons {row.get('cons', 0.0):.4f}) "
-            f"val_auc {val_auc:.4f} best {best_key[0]:.4f}@{best_epoch} "
+            f"val_auc {shown} best {best_key[0]:.4f}@{best_epoch} "
             f"elapsed {elapsed:.0f}s left<={left:.0f}s"
         )
         if epoch - best_epoch >= config.patience:
