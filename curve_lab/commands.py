@@ -35,6 +35,7 @@ TRAIN_FIELDS = (
     "batch_size",
     "clutter_augment",
     "lambda_consistency",
+    "relative_consistency",
     "clutter_max_objects",
 )
 JOB_FIELDS = (
@@ -58,6 +59,8 @@ HELPS = {
     "clutter_augment": "pair every batch with a copy whose lights/signs are resampled "
     "independently of the label (curve_lab/counterfactual.py)",
     "lambda_consistency": "weight of the paired logit-consistency term (with --clutter-augment)",
+    "relative_consistency": "divide the consistency term by the variance of the batch's "
+    "collision logits, so shrinking every logit cannot lower it",
     "clutter_max_objects": "light/sign objects added to a counterfactual copy: 0..this many",
     "noise": "measure the App. D box-noise robustness table",
     "adaptation": "measure the low-data adaptation table (real_like)",

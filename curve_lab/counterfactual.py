@@ -21,18 +21,18 @@ from curve_core.model.outputs import collision_logit
 from curve_lab.dataset import SequenceTensors
 
 CLUTTER_CATEGORIES = ("light", "sign")
+RELATIVE_EPS = 1e-4  # keeps the relative term finite when a batch's logits are all equal
 CLUTTER_COLUMNS = tuple(NUM_GEOMETRY + CATEGORY_INDEX[c] for c in CLUTTER_CATEGORIES)
 
 
 @dataclass(frozen=True)
 class ClutterConfig:
-    """How clutter is resampled, and the weight of the paired consistency term."""
+    """How clutter is resampled."""
 
     max_objects: int = 6  # added per window: uniform on 0..max_objects
     flicker_share: float = 0.5  # chance that an added object flickers rather than persists
     presence: float = 0.5  # per-frame detection probability of a flickering object
     max_drift: float = 0.02  # a persistent object's |velocity| per frame, normalised image units
-    consistency: float = 1.0  # lambda_cons on the squared logit difference of the pair
 
 
 def is_clutter(x: Tensor) -> Tensor:
@@ -89,7 +89,18 @@ def resample_clutter(
     return SequenceTensors(x, torch.cat([keep, present], dim=2), batch.frame_mask, batch.label)
 
 
-def consistency_loss(logits: Tensor, edited_logits: Tensor) -> Tensor:
+def consistency_loss(logits: Tensor, edited_logits: Tensor, relative: bool = False) -> Tensor:
     """Paired consistency: mean squared difference of the collision logits of each window and
-    its clutter-edited copy, ``(B, 2), (B, 2) -> ()``."""
-    return (collision_logit(logits) - collision_logit(edited_logits)).pow(2).mean()
+    its clutter-edited copy, ``(B, 2), (B, 2) -> ()``.
+
+    ``relative`` divides by the variance of all ``2B`` collision logits, so the term is the share
+    of the logits' spread that clutter explains. The plain difference can be made small by
+    shrinking every logit, which the calibration then scales back up with the clutter effect
+    in it; the ratio is unchanged by any rescaling of the logits, so only removing the clutter
+    effect lowers it.
+    """
+    z, z_edited = collision_logit(logits), collision_logit(edited_logits)
+    gap = (z - z_edited).pow(2).mean()
+    if not relative:
+        return gap
+    return gap / (torch.cat([z, z_edited]).var() + RELATIVE_EPS)

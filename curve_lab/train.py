@@ -55,6 +55,8 @@ class TrainConfig:
     # collision logits are pulled together by lambda_consistency * mean squared difference.
     clutter_augment: bool = True
     lambda_consistency: float = 1.0
+    # Divide the pair's squared gap by the logits' variance (counterfactual.consistency_loss).
+    relative_consistency: bool = False
     clutter_max_objects: int = 6
 
     def to_dict(self) -> dict[str, object]:
@@ -164,7 +166,7 @@ def _step_loss(
     both = SequenceTensors.concat([batch, edited])
     output, loss = model(both.x, both.node_mask, both.frame_mask, both.label, class_weight)
     logits, edited_logits = output.prediction.logits_mu.chunk(2)
-    cons = consistency_loss(logits, edited_logits)
+    cons = consistency_loss(logits, edited_logits, config.relative_consistency)
     total = loss.total + config.lambda_consistency * cons
     return total, {**loss.as_floats(), "total": float(total.detach()), "cons": float(cons.detach())}
 

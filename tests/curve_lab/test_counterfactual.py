@@ -94,3 +94,14 @@ def test_consistency_loss_is_the_mean_squared_collision_logit_gap() -> None:
     edited = torch.tensor([[0.0, 3.0], [1.0, 0.5]])
     assert consistency_loss(logits, logits) == 0
     assert torch.isclose(consistency_loss(logits, edited), torch.tensor((4.0 + 0.25) / 2))
+
+
+def test_relative_consistency_cannot_be_lowered_by_shrinking_the_logits() -> None:
+    logits = torch.tensor([[0.0, 1.0], [0.5, 0.5], [0.0, -2.0]])
+    edited = torch.tensor([[0.0, 3.0], [1.0, 0.5], [0.0, -1.0]])
+    plain = consistency_loss(logits, edited)
+    relative = consistency_loss(logits, edited, relative=True)
+    assert consistency_loss(logits / 10, edited / 10) < plain / 50
+    shrunk = consistency_loss(logits / 10, edited / 10, relative=True)
+    assert torch.isclose(shrunk, relative, rtol=1e-2)
+    assert consistency_loss(logits, logits, relative=True) == 0
