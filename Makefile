@@ -17,7 +17,8 @@ $(BIN)/python:
 	@$(PYTHON) -c 'import sys; v = "%d.%d" % sys.version_info[:2]; sys.exit(None if v == "$(SUPPORTED_PYTHON)" else "Python $(SUPPORTED_PYTHON) is required; $(PYTHON) is " + v)'
 	$(PYTHON) -m venv $(VENV)
 
-# Serving: the core and the serve extra only.
+# Serving: the core, the serve extra and the client extra (httpx: `curve replay`, `curve_client`),
+# so every example of the README runs on this install alone.
 $(VENV)/.serve: requirements/serve.lock pyproject.toml | $(BIN)/python
 	$(PIP) -r requirements/serve.lock
 	$(PIP) --no-deps -e .

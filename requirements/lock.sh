@@ -1,17 +1,20 @@
 #!/bin/sh
-# Resolve requirements/<extra>.lock for each install the Makefile makes, in a fresh virtualenv.
+# Resolve requirements/<install>.lock for each install the Makefile makes, in a fresh virtualenv.
 set -eu
 cd "$(dirname "$0")/.."
 index=${TORCH_INDEX:+--extra-index-url $TORCH_INDEX}
-for extra in serve dev; do
+# serve.lock is what `make serve` and the image install: the service and its client (the
+# README's examples run on it); dev.lock is everything.
+for pair in serve:serve,client dev:dev; do
+    lock=${pair%%:*} extras=${pair#*:}
     venv=$(mktemp -d)
     "${PYTHON:-python3}" -m venv "$venv"
     # The CPU build of torch first, so nothing later can resolve a CUDA build.
     "$venv/bin/pip" install --quiet $index torch==2.13.0
-    "$venv/bin/pip" install --quiet $index -e ".[$extra]"
+    "$venv/bin/pip" install --quiet $index -e ".[$extras]"
     {
-        echo "# Pinned install of the '$extra' set (Makefile). Regenerate: make lock"
+        echo "# Pinned install of the '$extras' set (Makefile). Regenerate: make lock"
         "$venv/bin/pip" freeze --exclude-editable
-    } > "requirements/$extra.lock"
+    } > "requirements/$lock.lock"
     rm -rf "$venv"
 done

@@ -1,9 +1,10 @@
 """``curve``'s errors: one line naming the fix and status 2, never a traceback.
 
-The serve install (``make serve``: ``requirements/serve.lock``, no lab, client or dev extras) is
-reproduced without a second virtualenv: a site directory of links to this one's packages, less
-every distribution that ``dev.lock`` has and ``serve.lock`` has not, on the path of an
-interpreter started without its own site-packages (``python -S``).
+The serve install (``make serve``: ``requirements/serve.lock``, the serve and client extras, no
+train, plot or dev ones) is reproduced without a second virtualenv: a site directory of links to
+this one's packages, less every distribution that ``dev.lock`` has and ``serve.lock`` has not, on
+the path of an interpreter started without its own site-packages (``python -S``). The same less
+httpx is ``pip install 'curve-risk[serve]'``, without the client.
 """
 
 from __future__ import annotations
@@ -43,19 +44,35 @@ def _top_level(name: str) -> set[str]:
     return {f.parts[0] for f in files if f.parts and f.parts[0] != ".."}
 
 
-@pytest.fixture(scope="module")
-def serve_site(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """This virtualenv's site-packages as ``make serve`` installs it (see the module docstring)."""
-    requirements = ROOT / "requirements"
-    hidden = lock_names(requirements / "dev.lock") - lock_names(requirements / "serve.lock")
-    assert {"httpx", "scikit-learn", "tqdm", "matplotlib"} <= hidden
+def _site_without(site: Path, hidden: set[str]) -> Path:
+    """``site``: links to this virtualenv's site-packages less the distributions ``hidden``."""
     leave_out = set().union(*(_top_level(name) for name in hidden))
-    site = tmp_path_factory.mktemp("serve-site")
     packages = Path(sysconfig.get_paths()["purelib"])
     for entry in packages.iterdir():
         if entry.name not in leave_out:
             (site / entry.name).symlink_to(entry)
     return site
+
+
+def _serve_lock_leaves_out() -> set[str]:
+    requirements = ROOT / "requirements"
+    hidden = lock_names(requirements / "dev.lock") - lock_names(requirements / "serve.lock")
+    assert {"scikit-learn", "tqdm", "matplotlib"} <= hidden
+    assert "httpx" not in hidden, "make serve must install the client (the README's replay)"
+    return hidden
+
+
+@pytest.fixture(scope="module")
+def serve_site(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """This virtualenv's site-packages as ``make serve`` installs it (see the module docstring)."""
+    return _site_without(tmp_path_factory.mktemp("serve-site"), _serve_lock_leaves_out())
+
+
+@pytest.fixture(scope="module")
+def serve_only_site(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The serve extra without the client one: ``pip install 'curve-risk[serve]'``."""
+    hidden = _serve_lock_leaves_out() | {"httpx", "httpcore"}
+    return _site_without(tmp_path_factory.mktemp("serve-only-site"), hidden)
 
 
 def run_serve_install(site: Path, argvs: list[list[str]]) -> list[dict[str, object]]:
@@ -89,19 +106,8 @@ def run_serve_install(site: Path, argvs: list[list[str]]) -> list[dict[str, obje
     return json.loads(done.stdout.splitlines()[-1])
 
 
-@pytest.mark.slow
-def test_the_serve_install_says_which_extra_each_command_needs(serve_site: Path) -> None:
-    """Every command's --help, and running those that need an extra, in a serve install: a
-    help text, or one line naming the extra and how to install it; never a traceback."""
-    runs = [[name, "--help"] for name in COMMANDS] + [
-        ["replay", "--preset", "source"],
-        ["loadtest", "--sessions", "1"],
-        ["train", "--out", "/nonexistent/x"],
-        ["plot", "report.json", "--out", "/nonexistent"],
-        ["bench", "training-probe", "--help"],
-    ]
-    results = {" ".join(r["argv"]): r for r in run_serve_install(serve_site, runs)}  # type: ignore[arg-type]
-    lines = []
+def _check_help_or_one_line(results: dict[str, dict[str, object]]) -> None:
+    """Each result is a help text (status 0) or one line and status 2; never a traceback."""
     for key, result in results.items():
         err = str(result["err"])
         assert "Traceback" not in err, (key, err)
@@ -110,29 +116,60 @@ def test_the_serve_install_says_which_extra_each_command_needs(serve_site: Path)
             continue
         assert result["status"] == 2, (key, result)
         (line,) = err.splitlines()  # one line
-        name = key.split()[0]
-        assert line.startswith(f"curve {name}: error: needs the "), line
-        assert "make install" in line and "pip install 'curve-risk[" in line, line
-        lines.append(line)
-    needs = {
-        "train --help": "train",
-        "replay --preset source": "client",
-        "loadtest --help": "client",
-        "plot report.json --out /nonexistent": "train",
-        "bench training-probe --help": "train",
-    }
+        assert line.startswith(f"curve {key.split()[0]}: error: "), line
+
+
+def _check_needs(results: dict[str, dict[str, object]], needs: dict[str, str]) -> None:
     for key, extra in needs.items():
+        err = str(results[key]["err"])
         assert results[key]["status"] == 2, key
-        assert f"needs the {extra}" in str(results[key]["err"]) or (
-            f" and {extra} extras" in str(results[key]["err"])
-        ), results[key]
+        assert f"needs the {extra}" in err or f" and {extra} extras" in err, results[key]
+        assert "make install" in err and "pip install 'curve-risk[" in err, err
+
+
+@pytest.mark.slow
+def test_the_serve_install_says_which_extra_each_command_needs(serve_site: Path) -> None:
+    """Every command's --help, and running those that need an extra, in a serve install: a
+    help text, or one line naming the extra and how to install it; never a traceback. The
+    client is in it: `curve replay` and `curve loadtest` run (here against no server)."""
+    dead = "http://127.0.0.1:9"
+    runs = [[name, "--help"] for name in COMMANDS] + [
+        ["replay", "--preset", "source", "--url", dead],
+        ["loadtest", "--sessions", "1", "--url", dead],
+        ["train", "--out", "/nonexistent/x"],
+        ["plot", "report.json", "--out", "/nonexistent"],
+        ["bench", "training-probe", "--help"],
+    ]
+    results = {" ".join(r["argv"]): r for r in run_serve_install(serve_site, runs)}  # type: ignore[arg-type]
+    for key in (f"replay --preset source --url {dead}", f"loadtest --sessions 1 --url {dead}"):
+        ran = results.pop(key)  # ran: the generator's log lines, then the error
+        assert "Traceback" not in str(ran["err"]) and ran["status"] == 2, ran
+        assert str(ran["err"]).splitlines()[-1].endswith("start one (`make serve`) or pass --url")
+    _check_help_or_one_line(results)
+    _check_needs(
+        results,
+        {
+            "train --help": "train",
+            "plot report.json --out /nonexistent": "train",
+            "bench training-probe --help": "train",
+        },
+    )
     # A command whose flags import nothing shows its help, and says what its run needs.
-    for key, extra in (("replay --help", "client extra"), ("plot --help", "train and plot extras")):
-        text = " ".join(str(results[key]["out"]).split())  # as one line, unwrapped
-        assert results[key]["status"] == 0 and f"; needs the {extra} (" in text, text
-    for name in ("sim", "serve", "openapi"):
+    text = " ".join(str(results["plot --help"]["out"]).split())  # as one line, unwrapped
+    assert results["plot --help"]["status"] == 0, text
+    assert "; needs the train and plot extras (" in text, text
+    for name in ("sim", "serve", "openapi", "replay", "loadtest"):
         assert results[f"{name} --help"]["status"] == 0, results[f"{name} --help"]
-    assert lines
+
+
+@pytest.mark.slow
+def test_without_the_client_extra_replay_and_loadtest_name_it(serve_only_site: Path) -> None:
+    runs = [["replay", "--help"], ["loadtest", "--help"], ["replay", "--preset", "source"]]
+    results = {" ".join(r["argv"]): r for r in run_serve_install(serve_only_site, runs)}  # type: ignore[arg-type]
+    _check_help_or_one_line(results)
+    _check_needs(results, {"loadtest --help": "client", "replay --preset source": "client"})
+    text = " ".join(str(results["replay --help"]["out"]).split())
+    assert results["replay --help"]["status"] == 0 and "; needs the client extra (" in text, text
 
 
 @pytest.mark.parametrize(
