@@ -44,6 +44,9 @@ def _replay(args: argparse.Namespace) -> int:
     from curve_client import CurveClient, ProblemError, RetryPolicy
     from curve_client.replay import dota_frames, file_frames, latency_summary, replay, sim_frames
 
+    if not args.verbose:  # the generator's summary, and a line per request, would drown the table
+        for name in ("curve_lab.sim", "httpx"):
+            logging.getLogger(name).setLevel(logging.WARNING)
     try:
         if args.frames is not None:
             frames, what = file_frames(args.frames, args.index)
@@ -55,8 +58,6 @@ def _replay(args: argparse.Namespace) -> int:
         raise CommandError(str(exc)) from None
     if args.retries < 0:
         raise CommandError(f"--retries must be 0 or more, got {args.retries}")
-    if not args.verbose:  # one line per request from httpx would drown the table
-        logging.getLogger("httpx").setLevel(logging.WARNING)
     out = sys.stdout  # the command's output: one line per frame
     out.write(f"# {what}: {len(frames)} frames -> {args.url} session {args.session}\n")
     retry = RetryPolicy(attempts=args.retries + 1)
