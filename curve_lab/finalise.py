@@ -8,6 +8,9 @@ benchmark they were trained on, so a long training run never has to be repeated:
 - :func:`posthoc_models` fits each model in place (its checkpoint is rewritten) and updates its
   run record in the part's ``evaluation.json`` (test and shifted at the calibrated probability,
   ``calibration``, ``posthoc``, and the DoTA figure where the run has none);
+- :func:`last_layer_model` refits a model's output layer on cue-balanced copies of its training
+  split (:mod:`curve_lab.dfr`), fits its post-hoc outputs again and saves it as a part of its
+  own (variant ``<variant>_dfr``), report included;
 - :func:`ship` writes the service's checkpoint from such a model, with the same JSON that
   ``curve train`` writes (reference, CI check, health, DoTA and the cue diagnostics).
 """
@@ -21,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from curve_core.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from curve_lab.dfr import DfrConfig, refit_last_layer
 from curve_lab.experiments import Benchmark, ProtocolSizes, Run, build_benchmark
 from curve_lab.pipeline import (
     CHECKPOINT_VERSION,
@@ -28,10 +32,11 @@ from curve_lab.pipeline import (
     dota_figure,
     finalise,
     publish,
+    run_health,
     shipped_meta,
 )
 from curve_lab.posthoc import fit_posthoc
-from curve_lab.results import EvaluationReport
+from curve_lab.results import EvaluationReport, RunRecord
 from curve_lab.train import TrainConfig, TrainResult, predict
 
 log = logging.getLogger(__name__)
@@ -111,6 +116,39 @@ def _update_report(part: Path, run: Run) -> None:
     if record.dota_zero_shot is None:  # the clips were not found when the run was evaluated
         record.dota_zero_shot = dota_figure(run)
     publish(finalise(report), part, None)
+
+
+def last_layer_model(
+    path: Path, part: Path, config: DfrConfig = DfrConfig(), benchmarks: Benchmarks | None = None
+) -> Path:
+    """The run model at ``path`` with its output layer refitted, as the part ``part``."""
+    checkpoint = load_checkpoint(path)
+    bench = (benchmarks or Benchmarks()).get(checkpoint)
+    fit = refit_last_layer(checkpoint.model, bench.train, config)
+    calibration = fit_posthoc(checkpoint.model, bench.train, bench.val)
+    run = _run(checkpoint, bench, calibration)
+    run.variant = f"{checkpoint.name}_dfr"
+    prov = checkpoint.meta["provenance"]
+    meta = {k: v for k, v in checkpoint.meta.items() if k not in STRUCTURAL}
+    meta["provenance"] = prov | {"variant": run.variant, "last_layer_from": str(path)}
+    out = part / "models" / f"{run.variant}-seed{run.seed}"
+    save_checkpoint(
+        run.model, out, name=run.variant, version=checkpoint.version,
+        meta=meta | {"calibration": calibration, "last_layer_refit": fit},
+    )  # fmt: skip
+    report = EvaluationReport(
+        protocol=prov["protocol"],
+        benchmark=bench.describe(),
+        train_config=prov.get("train_config", {}),
+        sizes=prov["sizes"],
+    )
+    record = RunRecord.from_dict(run.summary())
+    record.health = run_health(run, bench)
+    record.dota_zero_shot = dota_figure(run)
+    report.runs.append(record)
+    publish(finalise(report), part, None)
+    log.info("%s: output layer refitted (%s), saved as %s", path, fit, out)
+    return out.with_suffix(".json")
 
 
 def ship(
