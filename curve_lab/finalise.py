@@ -119,9 +119,13 @@ def _update_report(part: Path, run: Run) -> None:
 
 
 def last_layer_model(
-    path: Path, part: Path, config: DfrConfig = DfrConfig(), benchmarks: Benchmarks | None = None
+    path: Path,
+    part: Path,
+    config: DfrConfig | None = None,
+    benchmarks: Benchmarks | None = None,
 ) -> Path:
     """The run model at ``path`` with its output layer refitted, as the part ``part``."""
+    config = config or DfrConfig()
     checkpoint = load_checkpoint(path)
     bench = (benchmarks or Benchmarks()).get(checkpoint)
     fit = refit_last_layer(checkpoint.model, bench.train, config)
