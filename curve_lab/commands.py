@@ -36,6 +36,7 @@ TRAIN_FIELDS = (
     "clutter_augment",
     "lambda_consistency",
     "relative_consistency",
+    "consistency_warmup_epochs",
     "clutter_max_objects",
 )
 JOB_FIELDS = (
@@ -61,6 +62,7 @@ HELPS = {
     "lambda_consistency": "weight of the paired logit-consistency term (with --clutter-augment)",
     "relative_consistency": "divide the consistency term by the variance of the batch's "
     "collision logits, so shrinking every logit cannot lower it",
+    "consistency_warmup_epochs": "epochs over which the consistency weight ramps up from 0",
     "clutter_max_objects": "light/sign objects added to a counterfactual copy: 0..this many",
     "noise": "measure the App. D box-noise robustness table",
     "adaptation": "measure the low-data adaptation table (real_like)",

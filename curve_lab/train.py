@@ -57,6 +57,10 @@ class TrainConfig:
     lambda_consistency: float = 1.0
     # Divide the pair's squared gap by the logits' variance (counterfactual.consistency_loss).
     relative_consistency: bool = False
+    # Epochs over which the consistency weight ramps linearly from 0 (epoch 1) to its value: at
+    # initialisation the clutter edit explains nearly all of the logits' spread, and the
+    # relative term, at full weight, can keep the label from ever being learnt.
+    consistency_warmup_epochs: int = 0
     clutter_max_objects: int = 6
 
     def to_dict(self) -> dict[str, object]:
@@ -148,6 +152,13 @@ def balanced_weights(label: torch.Tensor) -> torch.Tensor:
     return torch.where(counts > 0, len(label) / (2 * counts.clamp_min(1)), torch.ones(2))
 
 
+def consistency_weight(config: TrainConfig, epoch: int) -> float:
+    """lambda_consistency at ``epoch`` (from 1): ramped over the warm-up epochs, then constant."""
+    if config.consistency_warmup_epochs <= 0:
+        return config.lambda_consistency
+    return config.lambda_consistency * min(1.0, (epoch - 1) / config.consistency_warmup_epochs)
+
+
 def _step_loss(
     model: CurveModel,
     batch: SequenceTensors,
@@ -155,6 +166,7 @@ def _step_loss(
     config: TrainConfig,
     pool: torch.Tensor | None,
     generator: torch.Generator,
+    consistency_weight: float,
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """One batch's objective and its terms; with clutter augmentation the batch and its
     counterfactual copy go through one forward pass and the pair's logits are tied."""
@@ -167,7 +179,7 @@ def _step_loss(
     output, loss = model(both.x, both.node_mask, both.frame_mask, both.label, class_weight)
     logits, edited_logits = output.prediction.logits_mu.chunk(2)
     cons = consistency_loss(logits, edited_logits, config.relative_consistency)
-    total = loss.total + config.lambda_consistency * cons
+    total = loss.total + consistency_weight * cons
     return total, {**loss.as_floats(), "total": float(total.detach()), "cons": float(cons.detach())}
 
 
@@ -208,8 +220,9 @@ def fit(
         model.train()
         sums: dict[str, float] = {}
         batches = 0
+        weight = consistency_weight(config, epoch)
         for batch in train.batches(config.batch_size, shuffle=True, generator=generator):
-            total, terms = _step_loss(model, batch, class_weight, config, pool, generator)
+            total, terms = _step_loss(model, batch, class_weight, config, pool, generator, weight)
             optimiser.zero_grad(set_to_none=True)
             total.backward()
             if config.grad_clip is not None:

@@ -8,7 +8,7 @@ from curve_core.config import LEGACY_V1
 from curve_core.features import Detection, Frame, default_anchors
 from curve_core.model.curve import CurveModel
 from curve_lab.dataset import SequenceTensors
-from curve_lab.train import EvalOutputs, TrainConfig, fit, predict
+from curve_lab.train import EvalOutputs, TrainConfig, consistency_weight, fit, predict
 
 
 def toy_sequences(n: int, seed: int, window: int) -> SequenceTensors:
@@ -125,3 +125,10 @@ def test_a_short_toy_run_shows_the_kl_leaving_the_prior(make_config, version: in
         assert kl[-1] > kl[0] and kl[-1] > 3 * min(kl), kl
     else:
         assert kl[-1] < 0.2 * kl[0] and kl[-1] <= 1.05 * min(kl), kl
+
+
+def test_the_consistency_weight_ramps_from_zero_over_the_warm_up() -> None:
+    ramped = TrainConfig(lambda_consistency=2.0, consistency_warmup_epochs=4)
+    weights = [consistency_weight(ramped, epoch) for epoch in range(1, 8)]
+    assert weights == [0.0, 0.5, 1.0, 1.5, 2.0, 2.0, 2.0]
+    assert consistency_weight(TrainConfig(lambda_consistency=2.0), 1) == 2.0
