@@ -17,7 +17,7 @@ PARTS = Path(__file__).resolve().parents[1] / "reports/v3/parts"
 
 
 def rename(part_name: str, variant: str) -> Path:
-    old_variant, seed = part_name.rsplit("-seed", 1)
+    _, seed = part_name.rsplit("-seed", 1)
     old, new = PARTS / part_name, PARTS / f"{variant}-seed{seed}"
     report = json.loads((old / "evaluation.json").read_text())
     report["runs"] = [dict(r, variant=variant) for r in report["runs"]]
@@ -27,7 +27,9 @@ def rename(part_name: str, variant: str) -> Path:
     for model_json in sorted((old / "models").glob("*.json")):
         loaded = load_checkpoint(model_json)
         meta = {k: v for k, v in loaded.meta.items() if k not in STRUCTURAL}
-        meta["provenance"] = dict(meta.get("provenance", {}), variant=variant, renamed_from=part_name)
+        meta["provenance"] = dict(
+            meta.get("provenance", {}), variant=variant, renamed_from=part_name
+        )
         out = new / "models" / f"{variant}-seed{seed}"
         save_checkpoint(loaded.model, out, name=variant, version=loaded.version, meta=meta)
     if (PARTS / f"{part_name}.log").is_file():
