@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import asyncio
 from dataclasses import dataclass
-from typing import Annotated, Any
+from typing import Annotated, Any, TypeVar
 
 from fastapi import Depends, Header, Path, Request, Security
 from fastapi.exceptions import RequestValidationError
@@ -17,13 +17,15 @@ from pydantic import ValidationError
 
 from service.drain import Drain
 from service.engine import Engine
-from service.errors import NotReady
+from service.errors import InvalidInput, NotReady
 from service.metrics import ServiceMetrics
-from service.schemas.common import DetectionCapExceeded, FrameIn
+from service.schemas.common import DetectionCapExceeded, FrameIn, Schema
+from service.schemas.predict import PredictRequest
 from service.settings import Settings
 from service.store.base import SessionStore, TenantStore
 
 SESSION_ID_PATTERN = r"^[A-Za-z0-9._:-]{1,128}$"
+BodyT = TypeVar("BodyT", bound=Schema)
 
 
 async def get_settings(request: Request) -> Settings:
@@ -117,61 +119,47 @@ async def frame_context(request: Request, x_request_timeout: RequestTimeout = No
 FrameContextDep = Annotated[FrameContext, Depends(frame_context)]
 
 
-# The detection cap, before the schema: FastAPI parses the JSON body (``request.json()``, kept on
-# the request) before it solves the dependencies, and validates the body against the schema
-# after them. Counting on the parsed JSON spares the validation of every detection of a frame
-# that is refused anyway: 12,000 detections (636 KB) got their 422 after 184-208 ms of event
-# loop, now after 12-17 ms, mostly ``json.loads`` (bounded by CURVE_MAX_BODY_BYTES).
-def _check_counts(engine: Engine, frames: Any) -> None:
-    for k, frame in enumerate(frames if isinstance(frames, list) else ()):
-        detections = frame.get("detections") if isinstance(frame, dict) else None
-        if isinstance(detections, list):
-            index = frame.get("frame_index")
-            engine.limits.check_count(index if type(index) is int else k, len(detections))
-
-
-async def _json_body(request: Request) -> Any:
-    try:
-        return await request.json()
-    except ValueError:  # not JSON (or not UTF-8): the route's own parse answers it
-        return None
-
-
 def _body_errors(exc: ValidationError) -> list[dict[str, Any]]:
     """pydantic's errors located as FastAPI locates a body's (``("body", ...)``)."""
     return [{**err, "loc": ("body", *err["loc"])} for err in exc.errors(include_url=False)]
 
 
-async def frame_body(request: Request) -> FrameIn:
-    """The posted frame, parsed and validated in one pass of pydantic-core's JSON parser.
+async def _parse_body(request: Request, model: type[BodyT]) -> BodyT:
+    """The request's JSON body as ``model``, parsed and validated in one pass of pydantic-core's
+    JSON parser; the detection cap (``CURVE_MAX_DETECTIONS``) is checked on every frame of it
+    before any detection is validated (:meth:`FrameIn._cap_before_validation`).
 
-    FastAPI's own body parameter decodes the JSON into Python objects, then validates those; the
-    profile's share of the two together was small (BENCHMARKS.md), so this is one pass, not a
-    fast path. The detection cap (``CURVE_MAX_DETECTIONS``) is checked before any detection is
-    validated.
+    FastAPI's own body parameter decodes the JSON into Python objects, then validates those,
+    and a cap checked before its validation would need the JSON decoded a second time.
     """
-    engine = _engine(request)
     body = await request.body()
     if not body:
         missing = {"type": "missing", "loc": ("body",), "msg": "Field required", "input": None}
         raise RequestValidationError([missing])
+    cap = request.app.state.settings.max_detections
     try:
-        return FrameIn.model_validate_json(
-            body, context={"max_detections": engine.limits.max_detections}
-        )
+        return model.model_validate_json(body, context={"max_detections": cap})
     except DetectionCapExceeded as exc:
-        raise engine.limits.over_cap(exc.frame_index or 0, exc.detections) from None
+        raise InvalidInput(
+            f"frame {exc.frame_index or 0} has {exc.detections} detections; "
+            f"at most {exc.cap} are accepted"
+        ) from None
     except ValidationError as exc:
         raise RequestValidationError(_body_errors(exc)) from None
 
 
+async def frame_body(request: Request) -> FrameIn:
+    """The posted frame (``POST /v1/sessions/{session_id}/frames``)."""
+    return await _parse_body(request, FrameIn)
+
+
+async def window_body(request: Request) -> PredictRequest:
+    """The posted window (``POST /v1/predict``)."""
+    return await _parse_body(request, PredictRequest)
+
+
 FrameBody = Annotated[FrameIn, Depends(frame_body)]
-
-
-async def cap_window_detections(request: Request, engine: EngineDep) -> None:
-    """422 for a ``{"frames": [...]}`` body with a frame over the cap, before validation."""
-    body = await _json_body(request)
-    _check_counts(engine, body.get("frames") if isinstance(body, dict) else None)
+WindowBody = Annotated[PredictRequest, Depends(window_body)]
 
 
 SessionId = Annotated[

@@ -41,9 +41,7 @@ class Engine:
     def __init__(self, checkpoint: Checkpoint, settings: Settings, metrics: ServiceMetrics) -> None:
         self.runner = ModelRunner(checkpoint)
         self.checkpoint, self.config = checkpoint, checkpoint.config
-        self.limits = FrameLimits(
-            settings.max_detections, settings.bbox_tolerance, self.config.anchors
-        )
+        self.limits = FrameLimits(settings.bbox_tolerance, self.config.anchors)
         drift = DriftMonitor.from_checkpoint(self.runner.reference, metrics, settings)
         self.monitor = PredictionMonitor(metrics, drift)
         worker_limits = WorkerLimits(
@@ -111,8 +109,8 @@ class Engine:
         return self.worker.limits.retry_after_s
 
     # ------------------------------------------------------------------ work
-    def prepare(self, frame: FrameBoxes | Frame) -> PreparedFrame:
-        """Check a frame against the limits, clip its boxes, compute features and nodes."""
+    def prepare(self, frame: FrameBoxes) -> PreparedFrame:
+        """Check a frame's boxes against its image, clip them, compute features and nodes."""
         return self.limits.prepare(frame)
 
     async def infer(self, features: Sequence[np.ndarray], history: np.ndarray) -> JobResult:

@@ -9,8 +9,11 @@ from collections.abc import AsyncIterator, Callable
 from typing import Any
 
 from fastapi import Depends, FastAPI
+from fastapi.encoders import jsonable_encoder
+from fastapi.openapi.models import OpenAPI
 from fastapi.openapi.utils import get_openapi
 from fastapi.routing import APIRoute
+from pydantic.json_schema import models_json_schema
 
 from service.auth import AccessPolicy, ApiKeyMiddleware
 from service.deps import api_key_schemes
@@ -25,6 +28,7 @@ from service.middleware import (
     MetricsMiddleware,
 )
 from service.routers import API_ROUTERS, OPEN_ROUTERS
+from service.routers.responses import BODY_MODELS
 from service.settings import Settings, get_settings
 from service.store import SessionStore, create_store
 
@@ -72,8 +76,18 @@ async def _sweep_forever(store: SessionStore, period_s: float) -> None:
             log.warning("session sweep failed (retried in %.0f s): %r", period_s, exc)
 
 
-def _problem_only_openapi(app: FastAPI) -> Callable[[], dict[str, Any]]:
-    """FastAPI lists error models under ``application/json`` too; errors are problem+json only."""
+def _body_schemas() -> dict[str, Any]:
+    """The component schemas of the bodies routes parse in a dependency (``json_body``)."""
+    _, schemas = models_json_schema(
+        [(model, "validation") for model in BODY_MODELS.values()],
+        ref_template="#/components/schemas/{model}",
+    )
+    return schemas.get("$defs", {})
+
+
+def _openapi(app: FastAPI) -> Callable[[], dict[str, Any]]:
+    """FastAPI's document, with the schemas of the bodies it does not parse itself; errors
+    under problem+json only (FastAPI lists error models under ``application/json`` too)."""
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:
@@ -84,6 +98,12 @@ def _problem_only_openapi(app: FastAPI) -> Callable[[], dict[str, Any]]:
                 routes=app.routes,
                 tags=app.openapi_tags,
             )
+            components = schema.setdefault("components", {}).setdefault("schemas", {})
+            for name, body_schema in _body_schemas().items():
+                components.setdefault(name, body_schema)
+            schema["components"]["schemas"] = dict(sorted(components.items()))
+            # Through FastAPI's own model and encoder, as get_openapi's output goes.
+            schema = jsonable_encoder(OpenAPI(**schema), by_alias=True, exclude_none=True)
             for operations in schema.get("paths", {}).values():
                 for operation in operations.values():
                     for status, response in operation.get("responses", {}).items():
@@ -140,7 +160,7 @@ def create_app(
         lifespan=lifespan,
         generate_unique_id_function=operation_id,
     )
-    app.openapi = _problem_only_openapi(app)  # type: ignore[method-assign]
+    app.openapi = _openapi(app)  # type: ignore[method-assign]
     app.state.settings, app.state.metrics = settings, metrics
     app.state.engine = app.state.store = None
     app.state.drain = drain = Drain()  # begun by the serve command on SIGTERM

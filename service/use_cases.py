@@ -1,4 +1,6 @@
-"""Session use cases: post a frame, predict a stateless window. Routes call these."""
+"""The use cases the routes call: post a frame into a session's window, predict a window sent
+whole. Both take the core's ``FrameBoxes`` (what ``FrameIn.to_boxes`` gives) and answer a
+:class:`WindowPrediction`."""
 
 from __future__ import annotations
 
@@ -9,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from curve_core.features import Frame, FrameBoxes
+from curve_core.features import FrameBoxes
 from service.drain import Drain
 from service.engine import Engine
 from service.errors import FrameOutOfOrder, InferenceTimeout, InvalidInput, ShuttingDown
@@ -75,7 +77,7 @@ async def post_frame(
     store: SessionStore,
     engine: Engine,
     session_id: str,
-    frame: FrameBoxes | Frame,
+    frame: FrameBoxes,
     deadline: float | None = None,
     drain: Drain | None = None,
 ) -> WindowPrediction:
@@ -137,7 +139,7 @@ async def post_frame(
 
 
 async def predict_window(
-    engine: Engine, frames: Sequence[Frame], deadline: float | None = None
+    engine: Engine, frames: Sequence[FrameBoxes], deadline: float | None = None
 ) -> WindowPrediction:
     """Stateless: encode 1..T frames (strictly increasing ``frame_index``) and predict."""
     if not 1 <= len(frames) <= engine.window:

@@ -19,7 +19,7 @@ from fastapi import FastAPI, Query, Response
 
 from curve_core.batching import pad_features
 from curve_core.checkpoint import load_checkpoint
-from curve_core.features import frame_features
+from curve_core.features import box_features
 from service.deps import SessionId
 from service.schemas.common import FrameIn, ModelRef, WindowInfo
 from service.schemas.sessions import FrameResponse
@@ -39,7 +39,7 @@ def post_frame(
     frame: FrameIn,
     include_graph: Annotated[bool, Query()] = True,
 ) -> FrameResponse:
-    features = frame_features(frame.to_core(), config.anchors)
+    features = box_features(frame.to_boxes(), config.anchors)
     with _lock:
         window = [*_windows.get(session_id, []), features][-config.window :]
         _windows[session_id] = window

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import dataclasses
 import gc
 import json
 import sys
@@ -31,9 +32,9 @@ async def fill(sessions: int, detections: int) -> dict[str, float]:
     from service.engine import Engine
     from service.metrics import ServiceMetrics
     from service.schemas.common import FrameIn
-    from service.sessions import post_frame
     from service.settings import Settings
     from service.store import create_store
+    from service.use_cases import post_frame
 
     settings = Settings(max_sessions=sessions, max_session_bytes=0, session_ttl_s=1e9)
     engine = Engine.load(settings, ServiceMetrics())
@@ -43,7 +44,7 @@ async def fill(sessions: int, detections: int) -> dict[str, float]:
     window = engine.window
     # A pool of distinct realistic frames; each session posts T of them through the real path.
     pool = [
-        FrameIn.model_validate(synthetic_frame(rng, 0, detections)).to_core() for _ in range(200)
+        FrameIn.model_validate(synthetic_frame(rng, 0, detections)).to_boxes() for _ in range(200)
     ]
     await post_frame(store, engine, "warm", pool[0])
     await store.delete("warm")
@@ -52,7 +53,7 @@ async def fill(sessions: int, detections: int) -> dict[str, float]:
     for s in range(sessions):
         for i in range(window):
             f = pool[(s * 7 + i) % len(pool)]
-            f = type(f)(f.width, f.height, f.detections, frame_index=i, timestamp=i / 10)
+            f = dataclasses.replace(f, frame_index=i, timestamp=i / 10)
             await post_frame(store, engine, f"s{s}", f)
     gc.collect()
     after = rss_bytes()

@@ -1,8 +1,9 @@
-"""Input preparation: the service's limits on a frame, in one validator, and its features.
+"""Input preparation: a parsed frame's boxes against the image, its features and nodes.
 
-The request schemas check shape (types, finiteness, ordered corners, known categories); this
-checks what depends on settings (``CURVE_MAX_DETECTIONS``, ``CURVE_BBOX_TOLERANCE``), clips
-boxes into the image and computes the model's features and the graph's node block once.
+The request schemas check shape (types, finiteness, ordered corners, known categories) and the
+detection cap (``CURVE_MAX_DETECTIONS``, before any detection is validated); this checks what
+needs the image size (``CURVE_BBOX_TOLERANCE``), clips boxes into the image and computes the
+model's features and the graph's node block once.
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ import numpy as np
 from curve_core.features import (
     Anchor,
     FeatureError,
-    Frame,
     FrameBoxes,
     anchor_features,
     box_features,
@@ -40,15 +40,13 @@ class PreparedFrame:
 
 @dataclass(frozen=True)
 class FrameLimits:
-    """The settings-dependent checks of one frame, and what a frame becomes once it passes.
+    """The box check of one frame, and what a frame becomes once it passes.
 
     Args:
-        max_detections (int): detections per frame (anchors not counted).
         bbox_tolerance (float): how far, as a fraction of the image, a box may stick out.
         anchors (Sequence[Anchor]): the checkpoint's anchors, inserted before the detections.
     """
 
-    max_detections: int
     bbox_tolerance: float
     anchors: Sequence[Anchor]
 
@@ -56,17 +54,6 @@ class FrameLimits:
     def anchor_rows(self) -> np.ndarray:
         """The anchors' feature rows ``float32 (A, 15)``, the same in every frame."""
         return anchor_features(self.anchors)
-
-    def over_cap(self, frame_index: int, detections: int) -> InvalidInput:
-        """The error of a frame with ``detections`` over ``max_detections``."""
-        return InvalidInput(
-            f"frame {frame_index} has {detections} detections; "
-            f"at most {self.max_detections} are accepted"
-        )
-
-    def check_count(self, frame_index: int, detections: int) -> None:
-        if detections > self.max_detections:
-            raise self.over_cap(frame_index, detections)
 
     def clip(self, frame: FrameBoxes) -> np.ndarray:
         """Boxes ``(M, 4)`` clipped into the image; a box further out than the tolerance is
@@ -85,19 +72,14 @@ class FrameLimits:
             )
         return np.clip(boxes, 0.0, size)
 
-    def prepare(self, frame: FrameBoxes | Frame) -> PreparedFrame:
+    def prepare(self, frame: FrameBoxes) -> PreparedFrame:
         """Check ``frame``, clip its boxes, compute its features and node block.
 
         Raises:
-            InvalidInput: too many detections, a box outside the image beyond the tolerance,
-                a detection the core refuses, or a frame with no object at all (a checkpoint
-                without anchors).
+            InvalidInput: a box outside the image beyond the tolerance, a frame the core
+                refuses, or a frame with no object at all (a checkpoint without anchors).
         """
         try:
-            if isinstance(frame, Frame):
-                self.check_count(frame.frame_index, len(frame.detections))
-                frame = FrameBoxes.from_frame(frame)
-            self.check_count(frame.frame_index, len(frame))
             clipped = replace(frame, boxes=self.clip(frame))
             features = box_features(clipped, self.anchor_rows)
         except FeatureError as exc:  # the core's own guard; the schemas normally catch it first

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter
 
-from service import sessions as usecases
-from service.deps import DeadlineDep, EngineDep, cap_window_detections
+from service import use_cases
+from service.deps import DeadlineDep, EngineDep, WindowBody
 from service.graphs import frame_graph, graph_stats, window_info
-from service.routers.responses import AUTH, BODY, problems
+from service.routers.responses import AUTH, BODY, json_body, problems
 from service.schemas.common import ModelRef
 from service.schemas.predict import PredictRequest, PredictResponse
 
@@ -19,12 +19,11 @@ router = APIRouter(prefix="/v1", tags=["predict"])
     response_model=PredictResponse,
     summary="Predict over a window of frames without a session",
     responses=problems(*AUTH, *BODY, 503),
-    dependencies=[Depends(cap_window_detections)],
+    openapi_extra={"requestBody": json_body(PredictRequest)},
 )
-async def predict(
-    request: PredictRequest, engine: EngineDep, deadline: DeadlineDep
-) -> PredictResponse:
-    result = await usecases.predict_window(engine, [f.to_core() for f in request.frames], deadline)
+async def predict(window: WindowBody, engine: EngineDep, deadline: DeadlineDep) -> PredictResponse:
+    frames = [f.to_boxes() for f in window.frames]
+    result = await use_cases.predict_window(engine, frames, deadline)
     return PredictResponse(
         collision_probability=result.collision_probability,
         uncertainty=result.uncertainty,

@@ -1,8 +1,11 @@
-"""OpenAPI ``responses`` entries for the problem documents a route may answer with."""
+"""OpenAPI entries a route declares by hand: the problem documents it may answer with, and a
+JSON body its dependency parses (``service.deps.frame_body``, ``window_body``)."""
 
 from __future__ import annotations
 
 from typing import Any
+
+from pydantic import BaseModel
 
 from service.errors import PROBLEM_MEDIA_TYPE
 from service.schemas.problem import Problem
@@ -39,3 +42,16 @@ def problems(*statuses: int) -> dict[int | str, dict[str, Any]]:
 
 AUTH = (400, 401)  # 400: two credentials (RFC 6750 invalid_request)
 BODY = (400, 413, 422)  # what a route that takes a JSON body may refuse it with
+
+
+BODY_MODELS: dict[str, type[BaseModel]] = {}
+"""The models of the bodies :func:`json_body` declared; ``service.main`` adds their schemas to
+the document's components, which FastAPI fills only from body parameters."""
+
+
+def json_body(model: type[BaseModel]) -> dict[str, Any]:
+    """``openapi_extra["requestBody"]`` for a required JSON body of ``model``, for a route that
+    parses its body in a dependency."""
+    BODY_MODELS[model.__name__] = model
+    ref = {"$ref": f"#/components/schemas/{model.__name__}"}
+    return {"required": True, "content": {"application/json": {"schema": ref}}}

@@ -6,21 +6,16 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, Response, status
 
-from service import sessions as usecases
+from service import use_cases
 from service.deps import EngineDep, FrameBody, FrameContextDep, SessionId, StoreDep
 from service.errors import SessionNotFound
 from service.graphs import frame_graph, graph_stats, window_info
-from service.routers.responses import AUTH, BODY, problems
-from service.schemas.common import ModelRef
+from service.routers.responses import AUTH, BODY, json_body, problems
+from service.schemas.common import FrameIn, ModelRef
 from service.schemas.sessions import FrameResponse, SessionGraph, SessionInfo
 from service.store.base import SessionState
 
 router = APIRouter(prefix="/v1/sessions", tags=["sessions"])
-# The frame is parsed by a dependency (``frame_body``), so its schema is declared here.
-FRAME_BODY = {
-    "required": True,
-    "content": {"application/json": {"schema": {"$ref": "#/components/schemas/FrameIn"}}},
-}
 
 
 async def _existing(store: StoreDep, session_id: str) -> SessionState:
@@ -35,7 +30,7 @@ async def _existing(store: StoreDep, session_id: str) -> SessionState:
     response_model=FrameResponse,
     summary="Post one frame; get the window's prediction",
     responses=problems(*AUTH, *BODY, 409, 429, 503),
-    openapi_extra={"requestBody": FRAME_BODY},
+    openapi_extra={"requestBody": json_body(FrameIn)},
 )
 async def post_frame(
     session_id: SessionId,
@@ -48,7 +43,7 @@ async def post_frame(
     While the server drains (SIGTERM), existing sessions are served and a new one is 503.
     """
     engine = context.engine
-    prediction = await usecases.post_frame(
+    prediction = await use_cases.post_frame(
         context.store, engine, session_id, frame.to_boxes(), context.deadline, context.drain
     )
     return FrameResponse(

@@ -7,7 +7,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
-from curve_core.features import CATEGORIES, CATEGORY_INDEX, Detection, Frame, FrameBoxes, track_ids
+from curve_core.features import CATEGORIES, CATEGORY_INDEX, FrameBoxes, track_ids
 
 # The detector's category vocabulary (SPEC §2, one-hot order); anything else is a 422.
 Category = Literal[CATEGORIES]  # type: ignore[valid-type]
@@ -94,7 +94,8 @@ class FrameIn(Schema):
         return value
 
     def to_boxes(self) -> FrameBoxes:
-        """The ``curve_core`` frame as columns, one array each (boxes still in pixels)."""
+        """The frame as the core's columns, one array each (boxes in pixels, not yet clipped):
+        what both POST routes hand on."""
         detections = self.detections
         return FrameBoxes(
             width=self.image.width,
@@ -102,18 +103,6 @@ class FrameIn(Schema):
             boxes=np.array([d.bbox for d in detections], dtype=np.float64).reshape(-1, 4),
             categories=np.array([CATEGORY_INDEX[d.category] for d in detections], np.int64),
             track_ids=track_ids([d.track_id for d in detections]),
-            frame_index=self.frame_index,
-            timestamp=self.timestamp,
-        )
-
-    def to_core(self) -> Frame:
-        """The ``curve_core`` frame (boxes still in pixels, not yet clipped)."""
-        return Frame(
-            width=self.image.width,
-            height=self.image.height,
-            detections=[
-                Detection(d.category, tuple(d.bbox), d.track_id, d.score) for d in self.detections
-            ],
             frame_index=self.frame_index,
             timestamp=self.timestamp,
         )

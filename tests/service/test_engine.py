@@ -9,7 +9,7 @@ import pytest
 
 from curve_core.batching import pad_features
 from curve_core.checkpoint import load_checkpoint
-from curve_core.features import Detection, Frame
+from curve_core.features import Detection, Frame, FrameBoxes
 from curve_core.frame_json import frame_to_json
 from curve_core.graph import EDGE_DTYPE, NO_TRACK, edge_blocks
 from service.errors import InvalidInput
@@ -26,11 +26,11 @@ def runner(checkpoint_path) -> ModelRunner:
 
 @pytest.fixture(scope="module")
 def limits(runner: ModelRunner) -> FrameLimits:
-    return FrameLimits(max_detections=8, bbox_tolerance=0.02, anchors=runner.config.anchors)
+    return FrameLimits(bbox_tolerance=0.02, anchors=runner.config.anchors)
 
 
 def features(limits: FrameLimits, frames: list[Frame]) -> list[np.ndarray]:
-    return [limits.prepare(f).features for f in frames]
+    return [limits.prepare(FrameBoxes.from_frame(f)).features for f in frames]
 
 
 def test_a_batch_of_jobs_equals_each_job_alone(runner: ModelRunner, limits: FrameLimits) -> None:
@@ -67,7 +67,7 @@ def test_cached_history_equals_encoding_the_whole_window(
 
 def test_prepare_clips_boxes_and_puts_anchors_first(limits: FrameLimits) -> None:
     frame = Frame(200, 100, [Detection("ped", (-2.0, 10.0, 203.0, 101.0), track_id=3)])
-    prepared = limits.prepare(frame)
+    prepared = limits.prepare(FrameBoxes.from_frame(frame))
     anchors = limits.anchors
     assert prepared.features.shape == (len(anchors) + 1, 15)
     assert prepared.nodes["anchor"].tolist() == [True] * len(anchors) + [False]
@@ -75,9 +75,8 @@ def test_prepare_clips_boxes_and_puts_anchors_first(limits: FrameLimits) -> None
     assert prepared.nodes["track_id"].tolist() == [NO_TRACK] * len(anchors) + [3]
     np.testing.assert_allclose(prepared.features[-1, :4], [0.0, 0.1, 1.0, 1.0])
     with pytest.raises(InvalidInput, match="outside"):
-        limits.prepare(Frame(200, 100, [Detection("ped", (0.0, 0.0, 205.0, 10.0))]))
-    with pytest.raises(InvalidInput, match="at most 8"):
-        limits.prepare(Frame(200, 100, [Detection("car", (0.0, 0.0, 5.0, 5.0))] * 9))
+        outside = Frame(200, 100, [Detection("ped", (0.0, 0.0, 205.0, 10.0))])
+        limits.prepare(FrameBoxes.from_frame(outside))
 
 
 def test_edge_blocks_equal_the_models_edge_list(runner: ModelRunner, limits: FrameLimits) -> None:
@@ -95,11 +94,12 @@ def test_edge_blocks_equal_the_models_edge_list(runner: ModelRunner, limits: Fra
             np.testing.assert_allclose(block[name], [getattr(e, name) for e in listed], rtol=1e-6)
 
 
-def test_a_frame_prepared_from_columns_equals_one_prepared_from_objects(
+def test_a_frame_prepared_from_the_body_equals_one_prepared_from_the_cores_frame(
     limits: FrameLimits,
 ) -> None:
-    """The route's path (the body's columns, ``FrameIn.to_boxes``) and the core's ``Frame`` give
-    the same features and nodes, clipping included."""
+    """The routes' path (the body's columns, ``FrameIn.to_boxes``) and the core's own columns of
+    a ``Frame`` (``FrameBoxes.from_frame``, what the lab and clients build) give the same
+    features and nodes, clipping included."""
     sticking_out = Frame(
         200,
         100,
@@ -108,7 +108,8 @@ def test_a_frame_prepared_from_columns_equals_one_prepared_from_objects(
     for frames in [[sticking_out], *(random_sequence(seed, 3, max_det=8) for seed in range(5))]:
         for frame in frames:
             body = FrameIn.model_validate_json(json.dumps(frame_to_json(frame)))
-            columns, objects = limits.prepare(body.to_boxes()), limits.prepare(frame)
+            columns = limits.prepare(body.to_boxes())
+            objects = limits.prepare(FrameBoxes.from_frame(frame))
             np.testing.assert_array_equal(columns.features, objects.features)
             assert columns.nodes.tobytes() == objects.nodes.tobytes()
             assert (columns.frame_index, columns.timestamp) == (frame.frame_index, frame.timestamp)
