@@ -37,6 +37,7 @@ TRAIN_FIELDS = (
     "lambda_consistency",
     "relative_consistency",
     "consistency_warmup_epochs",
+    "select_counterfactual",
     "clutter_max_objects",
 )
 JOB_FIELDS = (
@@ -46,6 +47,7 @@ JOB_FIELDS = (
     "fine_tune_epochs",
     "oracle_epochs",
     "save_models",
+    "init_from",
 )
 HELPS = {
     "source": "source-domain sequences (paper protocol) or episodes (windows protocol)",
@@ -63,12 +65,16 @@ HELPS = {
     "relative_consistency": "divide the consistency term by the variance of the batch's "
     "collision logits, so shrinking every logit cannot lower it",
     "consistency_warmup_epochs": "epochs over which the consistency weight ramps up from 0",
+    "select_counterfactual": "choose the best epoch on validation with its lights/signs "
+    "resampled independently of the label",
     "clutter_max_objects": "light/sign objects added to a counterfactual copy: 0..this many",
     "noise": "measure the App. D box-noise robustness table",
     "adaptation": "measure the low-data adaptation table (real_like)",
     "adaptation_sequences": "real_like sequences generated for adaptation",
     "fine_tune_epochs": "fine-tuning epochs per adaptation fraction (paper: 50)",
     "oracle_epochs": "epochs of the oracle trained on the full target (paper: 200)",
+    "init_from": "start each run from this saved model (fine-tuning); {variant} and {seed} "
+    "in the path are filled in",
     "save_models": "write each trained run's weights to OUT/models/VARIANT-seedN",
 }
 BENCHES = {

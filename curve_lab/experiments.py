@@ -15,12 +15,15 @@ import logging
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 import torch
 
+from curve_core.checkpoint import load_checkpoint
 from curve_core.config import CurveConfig
 from curve_core.model.curve import CurveModel
+from curve_lab.counterfactual import ClutterConfig, clutter_pool, resample_clutter
 from curve_lab.dataset import SequenceTensors
 from curve_lab.posthoc import fit_posthoc, posthoc_figures
 from curve_lab.sim import LabelledSequence, generate_episodes, generate_sequences, get_preset
@@ -223,6 +226,37 @@ class Run:
         }
 
 
+def selection_split(bench: Benchmark, train_config: TrainConfig, seed: int) -> SequenceTensors:
+    """The windows the best epoch is chosen on: validation, or with ``select_counterfactual``
+    its counterfactual copy, whose clutter says nothing of the label (on the validation split
+    as drawn, using the cue raises AUC, so choosing on it favours the epochs that use it most).
+    """
+    if not train_config.select_counterfactual:
+        return bench.val
+    generator = torch.Generator().manual_seed(seed)
+    return resample_clutter(bench.val, clutter_pool(bench.train), ClutterConfig(), generator)
+
+
+def load_initial_weights(model: CurveModel, path: Path) -> None:
+    """Copy a saved model's weights into ``model``, all but the shift density's buffers.
+
+    Raises:
+        ValueError: the saved model's weights do not fit ``model``'s architecture.
+    """
+    state = {
+        k: v
+        for k, v in load_checkpoint(path).model.state_dict().items()
+        if not k.startswith("density.")
+    }
+    try:
+        missing, unexpected = model.load_state_dict(state, strict=False)
+    except RuntimeError as exc:  # a shape mismatch
+        raise ValueError(f"{path} does not fit this variant's architecture: {exc}") from exc
+    stray = [k for k in [*missing, *unexpected] if not k.startswith("density.")]
+    if stray:
+        raise ValueError(f"{path} does not fit this variant's architecture: {stray}")
+
+
 def train_run(
     variant: str,
     seed: int,
@@ -231,19 +265,25 @@ def train_run(
     base: CurveConfig | None = None,
     progress: Callable[[str], None] = log.info,
     on_epoch: EpochHook | None = None,
+    init: Path | None = None,
 ) -> Run:
     """Train one variant with one seed, choose tau on validation, fit the post-hoc outputs
     (calibration on validation, shift density on train), evaluate test and shifted.
 
-    ``on_epoch`` is handed to :func:`fit` (progress bars, diagnostics).
+    ``on_epoch`` is handed to :func:`fit` (progress bars, diagnostics). ``init``: a saved
+    model of the same architecture whose weights training starts from (fine-tuning); its
+    calibration and shift density are not carried over, both are fitted again.
     """
     config = variant_config(variant, base)
     torch.manual_seed(seed)
     model = CurveModel(config)
+    if init is not None:
+        load_initial_weights(model, init)
+        progress(f"[{variant} seed {seed}] starting from {init}")
     result = fit(
         model,
         bench.train,
-        bench.val,
+        selection_split(bench, train_config, seed),
         replace(train_config, seed=seed),
         progress=lambda line: progress(f"[{variant} seed {seed}] {line}"),
         on_epoch=on_epoch,

@@ -108,9 +108,9 @@ def run_metrics(run: Run) -> dict[str, Any]:
 
 
 def run_health(run: Run, bench: Benchmark) -> dict[str, Any]:
-    """Issue 12's training-health figures of a run: KL and validation AUC over the epochs, the
-    train-vs-eval graph on validation, and (CURVE's graph) the spread of sigma_ij and alpha_ij
-    on source validation against zero-shot shifted frames."""
+    """The training-health figures of a run (:mod:`curve_lab.health`): KL and validation AUC
+    over the epochs, the train-vs-eval graph on validation, and (CURVE's graph) the spread of
+    sigma_ij and alpha_ij on source validation against zero-shot shifted frames."""
     health: dict[str, Any] = {
         **training_health(run.result.history),
         **graph_health(run.model, bench.val),
@@ -193,6 +193,14 @@ class EvaluateJob:
     # Write every trained run's weights to <out>/models/<variant>-seed<N> (safetensors + JSON),
     # so later evaluations (``curve diagnose``) need not retrain.
     save_models: bool = True
+    # Start each run from a saved model instead of a fresh initialisation (fine-tuning): a path
+    # with ``{variant}`` and ``{seed}`` in it, e.g. parts/curve_paper-seed{seed}/models/...
+    init_from: str | None = None
+
+    def init_path(self, variant: str, seed: int) -> Path | None:
+        if self.init_from is None:
+            return None
+        return Path(self.init_from.format(variant=variant, seed=seed))
 
 
 def summarise_runs(runs: list[RunRecord]) -> VariantSummary:
@@ -357,7 +365,10 @@ def evaluate(job: EvaluateJob) -> EvaluationReport:
         for k, (variant, seed) in enumerate(itertools.product(job.variants, job.seeds), 1):
             log.info("run %d of %d: %s seed %d", k, total, variant, seed)
             with epoch_bar(f"{variant} seed {seed}", job.train.epochs) as on_epoch:
-                record(train_run(variant, seed, bench, job.train, config, on_epoch=on_epoch))
+                init = job.init_path(variant, seed)
+                record(
+                    train_run(variant, seed, bench, job.train, config, on_epoch=on_epoch, init=init)
+                )
             bar.update()
     publish(finalise(results), job.out, job.checkpoint)
     return results
@@ -376,6 +387,7 @@ def save_run_model(run: Run, job: EvaluateJob, health: dict[str, Any]) -> Path:
             "best_epoch": run.result.best_epoch,
             "epochs_run": run.result.epochs_run,
             "training_wall_seconds": round(run.result.seconds, 1),
+            **({"initialised_from": str(p)} if (p := job.init_path(run.variant, run.seed)) else {}),
         },
         "health": health,
         "history": run.result.history,

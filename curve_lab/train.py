@@ -61,6 +61,8 @@ class TrainConfig:
     # initialisation the clutter edit explains nearly all of the logits' spread, and the
     # relative term, at full weight, can keep the label from ever being learnt.
     consistency_warmup_epochs: int = 0
+    # Choose the best epoch on a counterfactual copy of validation (experiments.selection_split).
+    select_counterfactual: bool = False
     clutter_max_objects: int = 6
 
     def to_dict(self) -> dict[str, object]:
