@@ -1315,7 +1315,7 @@ components:
         - datatype: FP32
           name: collision_probability
           shape:
-          - 1
+          - -1
         platform: pytorch
         versions:
         - 1.0.0

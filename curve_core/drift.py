@@ -226,40 +226,11 @@ class DriftRule:
     Kolmogorov-Smirnov constant, :math:`\\psi_0` ``psi_threshold`` and :math:`D_0`
     ``ks_threshold`` the smallest shifts worth an alarm.
 
-    Why these defaults (``service/settings.py`` holds the service's), measured with
-    ``python -m curve_lab.reference_calibration --checkpoint CKPT``: the reference replayed
-    from 600 validation episodes as sessions of 10 frames (measured ``frames_per_sample``, the
-    larger of the CDF's and the mean's design effect: 9.2 on curve-v1, 9.0 on curve-v2), 20
-    ``source`` seeds of 100 replayed sessions (1,000 predictions) each, 10 ``shifted`` seeds,
-    a 500-prediction window evaluated every 25 from 200 on. The service tests uncertainty
-    with this rule at ``alpha / 2`` and the collision probability's mean with
-    :class:`MeanRule` at ``alpha / 2`` (Bonferroni, ``alpha`` 1e-3 in all); first flagged at
-    (predictions, shifted seeds 1000..1009):
-
-    - PSI/KS of uncertainty alone at ``alpha`` 1e-3: curve-v1 0/20 ``source`` flagged,
-      shifted all at 200; curve-v2 0/20, shifted at 225, 450, 850, 275, 750, never, 225,
-      200, 250, never;
-    - PSI/KS of uncertainty and of the probability at ``alpha / 2`` each: curve-v2 as bad;
-    - PSI/KS/mean of both streams at ``alpha / 6`` each: curve-v2 0/20, shifted worst at 500;
-    - the probability mean alone at ``alpha`` 1e-3: curve-v1 1/20 ``source`` flagged;
-    - **the service's**, uncertainty PSI/KS at ``alpha / 2`` and the probability mean at
-      ``alpha / 2`` (``threshold`` 0.05; 0 to 0.12 gave the same): curve-v1 0/20, shifted all
-      at 200; curve-v2 0/20, shifted at 200, 200, 475, 200, 350, 325, 200, 200, 200, 425.
-
-    Evaluating every 10 instead of 25 flags one curve-v1 ``source`` seed (at 690, the
-    uncertainty test), so ``refresh_every`` stays 25. The margins on curve-v2 are thin: the
-    worst ``source`` window's probability z is 2.9 against the limit 3.5, and shifted seed 1002
-    passes it only at 475 (z 3.54), because 50 sessions of 10 correlated frames are worth ~55
-    values. KS and PSI of the probability add little beside its mean (on curve-v2 they
-    follow uncertainty's: the two outputs move together).
-
-    Before (for this rule alone, measured on curve-v1 with the CDF design effect 8.4): the
-    rule before issue 11 (PSI > 0.25 or KS > 0.2, 20 bins, from 100 predictions, no
-    correction: ``--bins 20 --frames-per-sample 1 --alpha 0.99 --min-samples 100``) flagged
-    all 20 ``source`` seeds at 100 predictions; ``frames_per_sample`` 5 flagged 2 of 20.
-
-    ``num_bins`` 10 keeps two effective values per bin at 200 predictions (the chi-square
-    approximation's floor), and ``min_samples`` 200 is where that holds.
+    The defaults (``service/settings.py`` holds the service's) keep the false alarms on
+    replayed in-distribution traffic at none while a shifted domain is flagged within a few
+    hundred predictions; ``docs/drift.md`` records the calibration that chose them. ``num_bins``
+    10 keeps two effective values per bin at 200 predictions, the chi-square approximation's
+    floor.
 
     Args:
         num_bins (int, optional): equal-frequency PSI bins, :func:`rebin` (default: 10).

@@ -1,4 +1,4 @@
-"""Evaluation sets that isolate CURVE's claim (issue 12, part 3); the frozen presets stay.
+"""Evaluation sets that isolate CURVE's claim; the frozen presets stay.
 
 - **Cue counterfactuals**: the protocol's source test split regenerated with the light/sign cue
   independent of the label (``cue_p_risky = cue_p_safe = 0.5``), always on (1/1) and always
@@ -37,7 +37,6 @@ CAMERA_FIELDS = (
     "camera_hfov_deg",
     "camera_forward_m",
 )
-SHIFT_SETS = ("camera", "weather", "cue_removed", "shifted_source_conflicts", "shifted")
 
 
 def shift_overrides() -> dict[str, dict[str, Any]]:

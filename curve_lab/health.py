@@ -1,4 +1,4 @@
-"""Training-health figures of a run (issue 12): is the graph path learning, and on what graph?
+"""Training-health figures of a run: is the graph path learning, and on what graph?
 
 - :func:`graph_health`: on a data split, the overlap of the kept edges in training mode with
   those in eval mode (Jaccard), the usage of the reported edge types, and how many out-edges
@@ -94,11 +94,11 @@ def relation_spread(model: CurveModel, data: SequenceTensors) -> dict[str, float
 
 
 def training_health(history: Sequence[dict[str, float]], kl_level: float = 0.3) -> dict:
-    """Issue 12's figures from ``fit``'s per-epoch rows (``epoch``, ``kl``, ``val_auc``).
+    """The training-health figures of ``fit``'s rows (``epoch``, ``kl``, ``val_auc``).
 
     Returns ``kl_passes_epoch``: the first epoch after 5 whose KL is >= ``kl_level`` (``None``
-    if none); ``low_auc_epochs``: the epochs after 5 with validation AUC < 0.5 (the issue's
-    targets: the first by epoch 10, the second empty).
+    if none); ``low_auc_epochs``: the epochs after 5 with validation AUC < 0.5 (healthy
+    training: the first by epoch 10, the second empty).
     """
     first = next((int(r["epoch"]) for r in history if r["epoch"] > 5 and r["kl"] >= kl_level), None)
     low = [int(r["epoch"]) for r in history if r["epoch"] > 5 and r["val_auc"] < 0.5]

@@ -5,7 +5,7 @@ last ``T`` frames, so a stream of ``L`` frames yields ``L`` windows of ``1, 2, .
 frames, each ending at a new frame. The reference of :mod:`curve_core.drift` must be taken on
 that same window mix: windows sampled at random lengths and offsets (the training set form)
 weigh the short, more uncertain windows differently, and the service's drift monitor then
-reports the difference as drift (issue 11, "Drift false alarms").
+reports the difference as drift.
 
 - :func:`replay_streams` -- the per-frame predictions the service would answer on each stream
   (each frame encoded once, then ``temporal`` over the last ``T`` embeddings, as
@@ -167,9 +167,9 @@ def design_effect(
     :math:`L_s` is its length, :math:`p_k` the fraction of all :math:`M` predictions below
     :math:`e_k`. 1 for independent predictions, :math:`L` for sessions of :math:`L` equal
     ones. The CDF (not the bin indicators, which a session crosses between neighbouring narrow
-    bins) is what KS reads, and the largest edge is where a few sessions move it most.
-    Measured on curve-v1: 8.4 for sessions of 10 frames, 32 for whole 50-frame episodes.
-    ``values`` (default: ``outputs.uncertainty``) picks the stream.
+    bins) is what KS reads, and the largest edge is where a few sessions move it most
+    (``docs/drift.md`` has the figures of the shipped models). ``values`` (default:
+    ``outputs.uncertainty``) picks the stream.
     """
     values = outputs.uncertainty if values is None else values
     inner = np.asarray(summary["bin_edges"], dtype=np.float64)[1:-1]
@@ -192,9 +192,7 @@ def mean_design_effect(outputs: StreamOutputs, values: np.ndarray) -> float:
         d = \\frac{\\sum_s \\left(\\sum_{i \\in s} (x_i - \\bar x)\\right)^2}{M \\hat\\sigma^2}
 
     1 for independent predictions, :math:`L` for sessions of :math:`L` equal ones: what the
-    variance of a window's mean is inflated by (:class:`curve_core.drift.MeanRule`). Measured on
-    sessions of 10 frames: 9.2 (uncertainty) and 9.3 (probability) on curve-v1, 9.0 and 8.9
-    on curve-v2.
+    variance of a window's mean is inflated by (:class:`curve_core.drift.MeanRule`).
     """
     centred = values - values.mean()
     var = float(centred.var())

@@ -10,9 +10,9 @@ predictions, as ``service/drift.py`` does::
 
 prints, for each in-distribution seed, the first alarm (none expected) and the worst ratio of
 a statistic to its limit, and for each shifted seed the predictions until the first alarm.
-The rule's knobs are flags; the rule before issue 11 (PSI > 0.25 or KS > 0.2 over 20 bins
-from 100 predictions, no correction) is ``--bins 20 --frames-per-sample 1 --alpha 0.99
---min-samples 100`` (at ``alpha`` 0.99 the critical values fall below the thresholds).
+The rule's knobs are flags; ``docs/drift.md`` records the runs that chose the defaults, and
+the uncorrected rule they replaced (``--bins 20 --frames-per-sample 1 --alpha 0.99
+--min-samples 100``).
 """
 
 from __future__ import annotations

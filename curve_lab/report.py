@@ -95,8 +95,8 @@ def _per_seed(values: Sequence[Any], fmt: str = "{}") -> str:
 
 
 def health_table(summary: dict[str, VariantSummary], variants: Sequence[str]) -> str:
-    """Budget and training health per seed (issue 12's targets: KL by epoch 10, no low epoch,
-    Jaccard >= 0.8)."""
+    """Budget and training health per seed (the targets: KL by epoch 10, no epoch of low
+    validation AUC, train-vs-eval graph Jaccard >= 0.8)."""
     rows = []
     for name in variants:
         if name not in summary:

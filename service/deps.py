@@ -1,7 +1,8 @@
 """Dependencies, defined once and used through ``Annotated`` aliases.
 
 Every dependency is ``async def``: FastAPI runs a plain ``def`` dependency in its thread pool,
-a thread hand-off per request each (measured: the largest item of the per-frame profile).
+a thread hand-off per request each (the largest item of the per-frame profile in
+BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -88,13 +89,6 @@ async def get_metrics(request: Request) -> ServiceMetrics:
 EngineDep = Annotated[Engine, Depends(get_engine)]
 StoreDep = Annotated[SessionStore, Depends(get_store)]
 MetricsDep = Annotated[ServiceMetrics, Depends(get_metrics)]
-
-
-async def get_drain(request: Request) -> Drain:
-    return request.app.state.drain
-
-
-DrainDep = Annotated[Drain, Depends(get_drain)]
 
 
 @dataclass(frozen=True)

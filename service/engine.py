@@ -101,6 +101,11 @@ class Engine:
         return self.runner.reference
 
     @property
+    def has_shift_score(self) -> bool:
+        """Whether predictions carry a shift score (the checkpoint has a fitted density)."""
+        return self.runner.has_shift_score
+
+    @property
     def running(self) -> bool:
         return self.worker.running
 

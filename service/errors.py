@@ -59,29 +59,6 @@ HEADERS_TOO_LARGE = ProblemKind("headers-too-large", "Request headers too large"
 INTERNAL = ProblemKind("internal-error", "Internal error", 500)
 HTTP_ERROR = ProblemKind("http-error", "HTTP error", 400)  # any other Starlette status
 
-KINDS: tuple[ProblemKind, ...] = (
-    INVALID_INPUT,
-    BAD_REQUEST,
-    NOT_FOUND,
-    SESSION_NOT_FOUND,
-    MODEL_NOT_FOUND,
-    METHOD_NOT_ALLOWED,
-    FRAME_OUT_OF_ORDER,
-    PAYLOAD_TOO_LARGE,
-    UNAUTHORIZED,
-    SESSION_BUSY,
-    TENANT_QUOTA,
-    OVERLOADED,
-    SESSION_CAPACITY,
-    NOT_READY,
-    NOT_LIVE,
-    INFERENCE_TIMEOUT,
-    SHUTTING_DOWN,
-    CONCURRENCY_LIMIT,
-    STORE_UNAVAILABLE,
-    HEADERS_TOO_LARGE,
-    INTERNAL,
-)
 _BY_STATUS = {404: NOT_FOUND, 405: METHOD_NOT_ALLOWED, 400: BAD_REQUEST, 413: PAYLOAD_TOO_LARGE}
 
 
@@ -117,10 +94,6 @@ class ModelNotFound(ServiceError):
 
 class FrameOutOfOrder(ServiceError):
     kind = FRAME_OUT_OF_ORDER
-
-
-class PayloadTooLarge(ServiceError):
-    kind = PAYLOAD_TOO_LARGE
 
 
 class NotReady(ServiceError):

@@ -44,6 +44,8 @@ class ModelRunner:
         self.config = checkpoint.config
         self.reference: dict[str, Any] | None = checkpoint.meta.get("reference")
         self.uncertain_rule = UncertainRule.from_reference(self.reference)
+        density = self.model.density
+        self.has_shift_score = density is not None and bool(density.fitted)
 
     @property
     def window(self) -> int:

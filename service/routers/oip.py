@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Request
 
+from curve_core.graph import EDGE_DTYPE
 from service.deps import EngineDep
 from service.engine import Engine
 from service.errors import ModelNotFound, NotReady
@@ -59,6 +60,34 @@ def _check_model(engine: Engine, name: str, version: str | None) -> None:
         )
 
 
+# A frame's edges as the wire has them (``GraphEdge``, one ``EDGE_DTYPE`` record each): OIP
+# tensors have one datatype, so the integer fields and the float fields are a tensor each, named
+# after their columns in order.
+EDGE_INT_FIELDS = tuple(n for n in EDGE_DTYPE.names if EDGE_DTYPE[n].kind in "iu")
+EDGE_FLOAT_FIELDS = tuple(n for n in EDGE_DTYPE.names if EDGE_DTYPE[n].kind == "f")
+
+
+def _outputs(engine: Engine) -> list[TensorMetadata]:
+    """What a frame's answer carries, per prediction (``-1``: the batch) or per kept edge."""
+    scalars = ["collision_probability", "uncertainty"]
+    if engine.has_shift_score:
+        scalars.append("shift_score")
+    return [
+        *(TensorMetadata(name=name, datatype="FP32", shape=[-1]) for name in scalars),
+        TensorMetadata(name="uncertain", datatype="BOOL", shape=[-1]),
+        TensorMetadata(
+            name="edges_" + "_".join(EDGE_INT_FIELDS),
+            datatype="INT64",
+            shape=[-1, len(EDGE_INT_FIELDS)],
+        ),
+        TensorMetadata(
+            name="edges_" + "_".join(EDGE_FLOAT_FIELDS),
+            datatype="FP32",
+            shape=[-1, len(EDGE_FLOAT_FIELDS)],
+        ),
+    ]
+
+
 def _metadata(engine: Engine) -> ModelMetadata:
     t, d = engine.window, engine.config.feature_dim
     return ModelMetadata(
@@ -70,11 +99,7 @@ def _metadata(engine: Engine) -> ModelMetadata:
             TensorMetadata(name="object_features", datatype="FP32", shape=[-1, -1, d]),
             TensorMetadata(name="frame_mask", datatype="BOOL", shape=[-1, t]),
         ],
-        outputs=[
-            TensorMetadata(name="collision_probability", datatype="FP32", shape=[-1]),
-            TensorMetadata(name="uncertainty", datatype="FP32", shape=[-1]),
-            TensorMetadata(name="edges", datatype="INT64", shape=[-1, 3]),
-        ],
+        outputs=_outputs(engine),
     )
 
 

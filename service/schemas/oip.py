@@ -41,7 +41,7 @@ class ModelMetadata(Schema):
                         {"name": "object_features", "datatype": "FP32", "shape": [-1, -1, 15]}
                     ],
                     "outputs": [
-                        {"name": "collision_probability", "datatype": "FP32", "shape": [1]}
+                        {"name": "collision_probability", "datatype": "FP32", "shape": [-1]}
                     ],
                 }
             ]

@@ -6,9 +6,9 @@ block, the ``EDGE_DTYPE`` block and the ``float32`` embedding as their raw bytes
 Decoding is ``np.frombuffer`` over the record (no copy, no per-value Python object), and
 ``frame_from_bytes(frame_to_bytes(f))`` restores every value bit for bit (tested).
 
-The JSON columns this replaced cost, for a frame of 14 nodes, 48 edges and a 64-dim embedding,
-6,023 bytes against 1,746, and 136 / 87 µs to encode / decode against 1.2 / 6.6 (one run on
-this machine; ``make bench-scale`` reports the stored record's size and Redis's cost per frame).
+Raw blocks rather than JSON: a record a third the size, and encoding and decoding that cost
+no per-value Python work (BENCHMARKS.md, "The stored frame record"; ``make bench-scale``
+reports the stored record's size and Redis's cost per frame).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The training-health figures of issue 12 on tiny hand-made inputs."""
+"""The training-health figures on tiny hand-made inputs."""
 
 import math
 

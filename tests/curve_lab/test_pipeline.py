@@ -65,7 +65,7 @@ def test_shipped_checkpoint_has_the_documented_keys() -> None:
         }  # fmt: skip
     prov = meta["provenance"]
     assert {"generator_version", "presets", "seed", "train_config"} <= set(prov)
-    # issue 12: the cue counterfactuals, the shift decomposed and the training health
+    # the cue counterfactuals, the shift decomposed and the training health
     assert {"baselines", "ablations", "cue_effect", "shift_decomposition", "health"} <= set(meta)
     assert set(meta["cue_effect"]["sets"]) == {"cue_independent", "cue_always", "cue_never"}
     assert meta["health"]["jaccard"] == pytest.approx(1.0)

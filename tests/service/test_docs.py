@@ -12,7 +12,7 @@ import pytest
 import yaml
 from fastapi.testclient import TestClient
 
-from service.errors import KINDS
+from service import errors
 from service.openapi import openapi_document, to_yaml
 from service.settings import Settings
 from service.settings_doc import env_name, settings_table, with_table
@@ -66,8 +66,10 @@ def test_openapi_documents_the_contract(client: TestClient) -> None:
 
 
 def test_problem_types_are_distinct() -> None:
-    assert len({k.type for k in KINDS}) == len(KINDS)
-    assert all(k.type.startswith("urn:curve:problem:") for k in KINDS)
+    kinds = [v for v in vars(errors).values() if isinstance(v, errors.ProblemKind)]
+    assert len(kinds) >= 20
+    assert len({k.type for k in kinds}) == len(kinds)
+    assert all(k.type.startswith("urn:curve:problem:") for k in kinds)
 
 
 def test_readme_settings_table_is_generated_from_the_settings_model() -> None:

@@ -1,4 +1,4 @@
-"""Issue 11, item 7: drift that does not cry wolf, measured on the real model's answers.
+"""Drift that does not cry wolf, on the real model's answers.
 
 Traffic is what ``curve replay --preset P --seed S --index I`` posts for I = 0..49 (sequences
 of T frames, one session each, posted frame by frame one session after another), answered by

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from fastapi.testclient import TestClient
 
+from service.schemas.common import GraphEdge
+
 
 def test_server_health_and_metadata(client: TestClient) -> None:
     assert client.get("/v2/health/live").json() == {"live": True}
@@ -52,3 +54,27 @@ def test_operation_ids_are_tag_and_name(client: TestClient) -> None:
     for operation_id in ids:
         tag, _, name = operation_id.partition("-")
         assert tag.isalpha() and name.replace("_", "").isalpha(), operation_id
+
+
+def test_model_metadata_outputs_are_what_a_frame_is_answered_with(client: TestClient) -> None:
+    """Each output tensor is a field of the frame's answer; the two edge tensors together are
+    the wire's edge fields, in order, with their types."""
+    name = client.get("/v1/model").json()["name"]
+    outputs = {t["name"]: t for t in client.get(f"/v2/models/{name}").json()["outputs"]}
+    frame = {"frame_index": 0, "image": {"width": 128, "height": 72}, "detections": []}
+    answer = client.post("/v1/sessions/oip/frames", json=frame).json()
+    for tensor in ("collision_probability", "uncertainty", "uncertain"):
+        assert outputs[tensor]["shape"] == [-1]
+        assert answer[tensor] is not None
+    assert ("shift_score" in outputs) == (answer["shift_score"] is not None)
+    ints, floats = outputs["edges_source_target_type"], outputs["edges_score_sigma_weight"]
+    assert (ints["datatype"], ints["shape"]) == ("INT64", [-1, 3])
+    assert (floats["datatype"], floats["shape"]) == ("FP32", [-1, 3])
+    assert list(GraphEdge.model_fields) == ["source", "target", "type", "score", "sigma", "weight"]
+    assert set(outputs) == {
+        "collision_probability",
+        "uncertainty",
+        "uncertain",
+        "edges_source_target_type",
+        "edges_score_sigma_weight",
+    } | ({"shift_score"} if answer["shift_score"] is not None else set())

@@ -1,4 +1,4 @@
-"""A real Prometheus scraping two live ``curve serve`` replicas over a real Redis (issue 10).
+"""A real Prometheus scraping two live ``curve serve`` replicas over a real Redis.
 
 Debian's ``prometheus`` runs with the project's scrape job (deploy/prometheus/prometheus.yml,
 its DNS discovery replaced by the two replicas' loopback addresses, scraped every second); a

@@ -1,4 +1,4 @@
-"""Redis faults against a real ``curve serve`` over a real ``redis-server`` (issue 10, item 4).
+"""Redis faults against a real ``curve serve`` over a real ``redis-server``.
 
 Each test starts its own ``redis-server`` (loopback, free port, an append-only file fsynced at
 every write, so a restart keeps every acknowledged write) and its own ``curve serve`` over it,

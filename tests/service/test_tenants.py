@@ -1,4 +1,4 @@
-"""Tenants (issue 11): keys from a file, a per-tenant session quota, protected docs and metrics."""
+"""Tenants: keys from a file, a per-tenant session quota, protected docs and metrics."""
 
 from __future__ import annotations
 
