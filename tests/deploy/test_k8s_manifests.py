@@ -100,8 +100,9 @@ def env_of(container: dict[str, Any], secret: dict[str, Any]) -> dict[str, str]:
 
 @pytest.fixture(scope="module")
 def settings(container: dict[str, Any], secret: dict[str, Any]) -> Settings:
-    """The pod's settings: the image's environment, then the container's."""
-    env = {**dockerfile_env(), **env_of(container, secret)}
+    """The pod's settings: the image's ``CURVE_*`` environment, then the container's."""
+    image = {name: value for name, value in dockerfile_env().items() if name.startswith("CURVE_")}
+    env = {**image, **env_of(container, secret)}
     with pytest.MonkeyPatch.context() as patch:
         for name in list(Settings.model_fields):
             patch.delenv(f"CURVE_{name.upper()}", raising=False)
