@@ -80,8 +80,8 @@ def server(kind: str, **env: str) -> Iterator[tuple[str, int]]:
     uvicorn = [sys.executable, "-m", "uvicorn", "--host", "127.0.0.1", "--port", str(port),
                "--log-level", "warning", "--no-access-log"]  # fmt: skip
     command = {
-        "echo": [*uvicorn, "service.bench.echo_app:app"],
-        "naive": [*uvicorn, "service.bench.naive_app:app"],
+        "echo": [*uvicorn, "benchmarks.echo_app:app"],
+        "naive": [*uvicorn, "benchmarks.naive_app:app"],
         "service": [sys.executable, "-m", "curve_core.cli", "serve", "--port", str(port)],
     }[kind]
     process = subprocess.Popen(command, env=environ, cwd=ROOT, stdout=subprocess.DEVNULL)
@@ -169,7 +169,7 @@ def model_work(repeats: int = 200) -> dict[str, float]:
 
 def session_memory(sessions: int) -> dict[str, Any]:
     out = subprocess.run(
-        [sys.executable, "-m", "service.bench.session_memory", "--sessions", str(sessions)],
+        [sys.executable, "-m", "benchmarks.session_memory", "--sessions", str(sessions)],
         cwd=ROOT, capture_output=True, text=True, check=True,
     )  # fmt: skip
     return json.loads(out.stdout.strip().splitlines()[-1])

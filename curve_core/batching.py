@@ -8,7 +8,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from curve_core.features import FEATURE_DIM, Anchor, Frame, frame_features
+from curve_core.features import FEATURE_DIM
 
 
 def pad_features(
@@ -26,11 +26,6 @@ def pad_features(
         x[i, : len(f)] = f
         mask[i, : len(f)] = True
     return torch.from_numpy(x), torch.from_numpy(mask)
-
-
-def frames_to_tensors(frames: Sequence[Frame], anchors: Sequence[Anchor]) -> tuple[Tensor, Tensor]:
-    """Independent frames -> ``x (F, N, 15)``, ``node_mask (F, N)``."""
-    return pad_features([frame_features(f, anchors) for f in frames])
 
 
 def sequences_to_tensors(

@@ -98,3 +98,21 @@ def test_curve_version() -> None:
         [sys.executable, "-m", "curve_core.cli", "--version"], capture_output=True, text=True
     )
     assert out.returncode == 0 and out.stdout.startswith("curve ")
+
+
+def test_the_benchmark_apps_are_in_no_installed_package() -> None:
+    """``benchmarks/`` (the echo and naive apps, one loading a checkpoint at import) stays out of
+    the wheel and the image: the packages setuptools finds are the four layers' only."""
+    from setuptools import find_packages
+
+    include = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    packages = find_packages(ROOT, include=include["packages"]["find"]["include"])
+    assert {p.partition(".")[0] for p in packages} == {
+        "curve_core",
+        "curve_lab",
+        "service",
+        "curve_client",
+    }
+    assert not any(p.endswith(".bench") and p.startswith("service") for p in packages)
+    assert (ROOT / "benchmarks" / "echo_app.py").is_file()
+    assert not (ROOT / "benchmarks" / "__init__.py").exists()

@@ -7,8 +7,9 @@ import pytest
 import torch
 from fastapi.testclient import TestClient
 
-from curve_core.batching import frames_to_tensors
+from curve_core.batching import pad_features
 from curve_core.checkpoint import load_checkpoint
+from curve_core.features import frame_features
 from service.errors import StoreUnavailable
 from tests.service.helpers import WINDOW, domain_windows, frame_json, model_outputs, random_sequence
 
@@ -81,7 +82,8 @@ def test_graph_equals_the_models_edges(client: TestClient, checkpoint_path) -> N
     graph = client.get("/v1/sessions/g/graph").json()
     anchors = checkpoint.config.anchors
     with torch.no_grad():
-        encoding = checkpoint.model.encode_frames(*frames_to_tensors(frames, anchors))
+        x, node_mask = pad_features([frame_features(f, anchors) for f in frames])
+        encoding = checkpoint.model.encode_frames(x, node_mask)
     edge_counts, degrees = [], []
     for f, (frame, served) in enumerate(zip(frames, graph["frames"], strict=True)):
         expected = [

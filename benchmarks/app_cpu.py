@@ -1,6 +1,6 @@
 """The app's own CPU per frame, without sockets: the echo app against the service, in process.
 
-    python -m service.bench.app_cpu [--sessions 64] [--frames 20] [--rounds 3]
+    python -m benchmarks.app_cpu [--sessions 64] [--frames 20] [--rounds 3]
 
 Drives each ASGI app directly (the scope, ``receive`` and ``send`` of one HTTP request built here,
 no server, no client), ``sessions`` sessions at once posting ``frames`` frames of 10 detections
@@ -76,7 +76,7 @@ async def measure(kind: str, sessions: int, frames: int, rounds: int) -> dict[st
     ]
     model_cpu = [0.0]
     if kind == "echo":
-        from service.bench.echo_app import app
+        from benchmarks.echo_app import app
 
         lifespan = None
     else:

@@ -1,6 +1,6 @@
 """Memory of many sessions with full windows of realistic frames (prints JSON).
 
-    python -m service.bench.session_memory --sessions 10000
+    python -m benchmarks.session_memory --sessions 10000
 
 Frames are posted through the service's own path (input preparation, the model, the use case,
 the in-process store), each session its own T frames with ~10 detections; the figure is the

@@ -1,6 +1,6 @@
 """The naive baseline: a plain FastAPI handler that recomputes the whole window every frame.
 
-    CURVE_CHECKPOINT=weights/curve-v3 uvicorn service.bench.naive_app:app --port 8202
+    CURVE_CHECKPOINT=weights/curve-v3 uvicorn benchmarks.naive_app:app --port 8202
 
 What a user would write first: a dict of each session's last T frames (their features), and a
 plain ``def`` handler (FastAPI runs it in its thread pool) that runs the full model forward

@@ -1,6 +1,6 @@
 """The framework ceiling: the same request parsing and response shape as the service, no model.
 
-    uvicorn service.bench.echo_app:app --port 8201
+    uvicorn benchmarks.echo_app:app --port 8201
 
 It keeps a frame counter per session (so ``window`` is filled in as the service would) and
 answers a constant prediction; there is no queue, no store lock, no metrics.
