@@ -11,6 +11,134 @@ info:
     a `urn:curve:problem:*` type. Configuration: `CURVE_*` environment variables.
   version: 1.0.0
 paths:
+  /v1/sessions:
+    get:
+      tags:
+      - sessions
+      summary: The caller's sessions, most recently posted first
+      operationId: sessions-list_sessions
+      security:
+      - APIKeyHeader: []
+      - HTTPBearer: []
+      parameters:
+      - name: limit
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 1000
+          minimum: 1
+          description: most sessions listed
+          default: 100
+          title: Limit
+        description: most sessions listed
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/SessionList'
+        '400':
+          description: 'Malformed request: the body is not JSON, or not UTF-8 (UTF-16 and UTF-32 are refused);
+            or, with keys set, more than one API key header (WWW-Authenticate: invalid_request)'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '401':
+          description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: 'Invalid input: unknown category, non-finite number, bad box, too many detections,
+            bad session id'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '503':
+          description: Overloaded, session capacity reached, session store unavailable, not ready, or
+            shutting down (Retry-After)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+  /v1/sessions/{session_id}/predictions:
+    get:
+      tags:
+      - sessions
+      summary: What each frame of a session's window was answered
+      operationId: sessions-get_predictions
+      security:
+      - APIKeyHeader: []
+      - HTTPBearer: []
+      parameters:
+      - name: session_id
+        in: path
+        required: true
+        schema:
+          type: string
+          minLength: 1
+          maxLength: 128
+          pattern: ^[A-Za-z0-9._:-]{1,128}$
+          description: 1-128 characters of [A-Za-z0-9._:-]
+          examples:
+          - car-42
+          title: Session Id
+        description: 1-128 characters of [A-Za-z0-9._:-]
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/SessionPredictions'
+        '400':
+          description: 'Malformed request: the body is not JSON, or not UTF-8 (UTF-16 and UTF-32 are refused);
+            or, with keys set, more than one API key header (WWW-Authenticate: invalid_request)'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '401':
+          description: No API key, or an unknown one (CURVE_API_KEYS or CURVE_API_KEY_FILE is set)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: Unknown session (or, under /v2, unknown model or version)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: 'Invalid input: unknown category, non-finite number, bad box, too many detections,
+            bad session id'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '503':
+          description: Overloaded, session capacity reached, session store unavailable, not ready, or
+            shutting down (Retry-After)
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
   /v1/sessions/{session_id}/frames:
     post:
       tags:
@@ -359,12 +487,6 @@ paths:
           description: seconds this request may take; shortens CURVE_REQUEST_TIMEOUT_S
           title: X-Request-Timeout
         description: seconds this request may take; shortens CURVE_REQUEST_TIMEOUT_S
-      requestBody:
-        required: true
-        content:
-          application/json:
-            schema:
-              $ref: '#/components/schemas/PredictRequest'
       responses:
         '200':
           description: Successful Response
@@ -410,6 +532,12 @@ paths:
               description: seconds to wait
               schema:
                 type: integer
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/PredictRequest'
   /v1/model:
     get:
       tags:
@@ -982,6 +1110,35 @@ components:
           height: 720
           width: 1280
         timestamp: 0.0
+    FramePrediction:
+      properties:
+        frame_index:
+          type: integer
+          title: Frame Index
+        collision_probability:
+          type: number
+          maximum: 1.0
+          minimum: 0.0
+          title: Collision Probability
+          description: calibrated probability that the window leads to ego contact, at the source domain's
+            base rate (the model card states it)
+        uncertainty:
+          type: number
+          minimum: 0.0
+          title: Uncertainty
+          description: 'aleatoric: mean over classes of exp(logvar / 2) of the logit head'
+        uncertain:
+          type: boolean
+          title: Uncertain
+          description: the expected error rate min(p, 1 - p) exceeds the checkpoint's stated level, or
+            the shift score exceeds the source reference's 99th percentile
+      type: object
+      required:
+      - frame_index
+      - collision_probability
+      - uncertainty
+      - uncertain
+      title: FramePrediction
     FrameResponse:
       properties:
         session_id:
@@ -1688,6 +1845,80 @@ components:
           capacity: 10
           complete: true
           frames: 10
+    SessionList:
+      properties:
+        sessions:
+          items:
+            $ref: '#/components/schemas/SessionSummary'
+          type: array
+          title: Sessions
+          description: the caller's tenant's live sessions, most recently posted first
+        limit:
+          type: integer
+          title: Limit
+          description: at most this many are listed
+      type: object
+      required:
+      - sessions
+      - limit
+      title: SessionList
+      examples:
+      - limit: 100
+        sessions:
+        - idle_s: 0.8
+          session_id: car-42
+        - idle_s: 41.2
+          session_id: car-7
+    SessionPredictions:
+      properties:
+        session_id:
+          type: string
+          title: Session Id
+        window:
+          $ref: '#/components/schemas/WindowInfo'
+        predictions:
+          items:
+            $ref: '#/components/schemas/FramePrediction'
+          type: array
+          title: Predictions
+          description: what each frame's POST answered, for the frames the window holds, oldest first
+            (the graphs of GET /v1/sessions/{session_id}/graph are of the same frames)
+      type: object
+      required:
+      - session_id
+      - window
+      - predictions
+      title: SessionPredictions
+      examples:
+      - predictions:
+        - collision_probability: 0.012
+          frame_index: 0
+          uncertain: false
+          uncertainty: 0.38
+        - collision_probability: 0.013
+          frame_index: 1
+          uncertain: false
+          uncertainty: 0.4
+        session_id: car-42
+        window:
+          capacity: 10
+          complete: false
+          frames: 2
+    SessionSummary:
+      properties:
+        session_id:
+          type: string
+          title: Session Id
+        idle_s:
+          type: number
+          minimum: 0.0
+          title: Idle S
+          description: seconds since the session's last frame
+      type: object
+      required:
+      - session_id
+      - idle_s
+      title: SessionSummary
     TensorMetadata:
       properties:
         name:

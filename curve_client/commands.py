@@ -32,6 +32,11 @@ def _replay_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--preset", default="source", help="generator preset (without --dota/--frames)"
     )
+    parser.add_argument(
+        "--keep",
+        action="store_true",
+        help="leave the session on the server afterwards (to open it in /ui/sessions/SESSION)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="generator seed")
     parser.add_argument(
         "--index", type=int, default=0, help="which sequence: generated, or of a JSON-lines file"
@@ -64,7 +69,11 @@ def _replay(args: argparse.Namespace) -> int:
     with CurveClient(args.url, api_key=args.api_key, timeout=args.timeout, retry=retry) as client:
         try:
             results = replay(
-                client, args.session, frames, on_frame=lambda r: out.write(r.line() + "\n")
+                client,
+                args.session,
+                frames,
+                on_frame=lambda r: out.write(r.line() + "\n"),
+                delete_after=not args.keep,
             )
         except httpx.ConnectError as exc:
             raise CommandError(

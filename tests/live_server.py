@@ -61,8 +61,12 @@ def stop(process: subprocess.Popen[bytes]) -> int:
     return process.returncode
 
 
-def wait_ready(process: subprocess.Popen[bytes], url: str, timeout_s: float = 60) -> None:
-    """Return once ``url`` answers ``/health/ready`` with 200; fail if ``process`` exits first."""
+def wait_ready(process: subprocess.Popen[bytes], url: str, timeout_s: float = 180) -> None:
+    """Return once ``url`` answers ``/health/ready`` with 200; fail if ``process`` exits first.
+
+    180 s: importing torch and loading a checkpoint take seconds on a quiet machine, and over a
+    minute on two cores busy with training runs.
+    """
     deadline = time.monotonic() + timeout_s
     while True:
         assert process.poll() is None, process.stdout.read().decode()  # type: ignore[union-attr]

@@ -1,8 +1,9 @@
-"""One router per resource, collected in :data:`ROUTERS` (``/v1`` ones behind the API key)."""
+"""One router per resource, collected here (``API_ROUTERS`` behind the API key; ``/ui`` is static
+files whose script calls ``/v1`` with the user's key)."""
 
 from __future__ import annotations
 
-from service.routers import health, metrics, model, oip, predict, sessions
+from service.routers import browse, health, metrics, model, oip, predict, sessions, ui
 
-API_ROUTERS = (sessions.router, predict.router, model.router, oip.models_router)
-OPEN_ROUTERS = (health.router, oip.router, metrics.router)
+API_ROUTERS = (browse.router, sessions.router, predict.router, model.router, oip.models_router)
+OPEN_ROUTERS = (health.router, oip.router, metrics.router, ui.router)

@@ -20,11 +20,22 @@ from service.records import GraphFrame
 
 
 @dataclass(frozen=True)
+class FramePrediction:
+    """What the service answered for one frame of a session (the viewer's risk over time)."""
+
+    frame_index: int
+    collision_probability: float
+    uncertainty: float
+    uncertain: bool
+
+
+@dataclass(frozen=True)
 class SessionState:
     """A session's window (oldest frame first) and its latest prediction.
 
     ``updated_at`` is the store clock's time of the last posted frame: idle TTL and
-    least-recently-used eviction both count from it.
+    least-recently-used eviction both count from it. ``predictions`` are the answers given for
+    the frames the window holds, oldest first (a state stored before they were kept has none).
     """
 
     session_id: str
@@ -34,6 +45,7 @@ class SessionState:
     uncertain: bool
     created_at: float
     updated_at: float
+    predictions: tuple[FramePrediction, ...] = ()
 
     @property
     def nbytes(self) -> int:
@@ -61,6 +73,7 @@ class SessionState:
     ) -> SessionState:
         """A new state with ``frame`` appended and the window cut to ``capacity`` frames."""
         frames = (*self.frames, frame)[-capacity:]
+        answered = FramePrediction(frame.frame_index, probability, uncertainty, uncertain)
         return replace(
             self,
             frames=frames,
@@ -68,6 +81,7 @@ class SessionState:
             uncertainty=uncertainty,
             uncertain=uncertain,
             updated_at=now,
+            predictions=(*self.predictions, answered)[-capacity:],
         )
 
     @classmethod
@@ -144,6 +158,11 @@ class SessionStore(abc.ABC):
     async def count(self) -> int: ...
 
     @abc.abstractmethod
+    async def recent(self, prefix: str, limit: int) -> list[tuple[str, float]]:
+        """``(key, updated_at)`` of the live sessions whose key starts with ``prefix``, most
+        recently posted first, at most ``limit`` of them."""
+
+    @abc.abstractmethod
     async def sweep(self) -> int:
         """Evict every session idle past the TTL; how many were evicted."""
 
@@ -194,6 +213,12 @@ class TenantStore(SessionStore):
 
     async def count(self) -> int:
         return await self.store.count()  # the store's capacity is shared by its tenants
+
+    async def recent(self, prefix: str, limit: int) -> list[tuple[str, float]]:
+        """This tenant's sessions only, by their client's ids."""
+        found = await self.store.recent(self._key(prefix), limit)
+        start = len(self._key(""))  # ``<tenant>/``
+        return [(key[start:], updated) for key, updated in found]
 
     async def sweep(self) -> int:
         return await self.store.sweep()

@@ -194,6 +194,16 @@ class MemoryStore(SessionStore):
     async def count(self) -> int:
         return len(self._sessions)
 
+    async def recent(self, prefix: str, limit: int) -> list[tuple[str, float]]:
+        now, found = self.now(), []
+        for key in reversed(self._sessions):  # most recently posted first
+            if len(found) == limit:
+                break
+            state = self._sessions[key]
+            if key.startswith(prefix) and not self._expired(state, now):
+                found.append((key, state.updated_at))
+        return found
+
     async def sweep(self) -> int:
         now = self.now()
         expired = []

@@ -6,8 +6,8 @@ that touch several of them, in one slot):
 
 - ``f:<key>``: the session's frames, a list oldest first, one binary record a frame
   (:mod:`service.store.codec`), trimmed to T by the append script (``RPUSH``/``LTRIM``);
-- ``m:<key>``: a hash of the latest prediction, ``created_at``, ``updated_at`` and ``last`` (the
-  last accepted ``frame_index``);
+- ``m:<key>``: a hash of the latest prediction, ``created_at``, ``updated_at``, ``last`` (the
+  last accepted ``frame_index``) and ``predictions`` (the answers for the window's frames, JSON);
 - ``lru``: a sorted set of the stored sessions by ``updated_at`` (least recently posted first),
   the shared LRU that capacity eviction reads; ``res``: the admitted new sessions whose first frame
   is being computed, by admission time; ``ten``: stored plus reserved sessions by tenant (the
@@ -72,6 +72,7 @@ frame then starts a new one).
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import time
 from collections.abc import Awaitable, Callable
@@ -89,7 +90,13 @@ from service.errors import (
     StoreUnavailable,
     TenantQuotaExceeded,
 )
-from service.store.base import EvictionHook, SessionState, SessionStore, check_limits
+from service.store.base import (
+    EvictionHook,
+    FramePrediction,
+    SessionState,
+    SessionStore,
+    check_limits,
+)
 from service.store.codec import FORMAT_VERSION, CodecError, frame_from_bytes, frame_to_bytes
 from service.store.locks import SessionLocks
 
@@ -168,7 +175,8 @@ return out
 
 # ARGV: prefix, key, now, ttl_ms, T, frame_index, window_frames, nbytes, max_sessions,
 #       max_bytes, min_idle, probability, uncertainty, uncertain, created_at, updated_at,
-#       frames... (the new frame only, or the whole window when the session vanished).
+#       predictions (JSON: the window's answers), frames... (the new frame only, or the whole
+#       window when the session vanished).
 # -> {'ok', capacity_evictions} | {'order', last} | {'missing'}.
 #
 # frame_index stays the decimal text Python sent, stored as it is in ``last``: a Lua number is a
@@ -189,7 +197,7 @@ local m, now, ttl_ms, T = ARGV[2], tonumber(ARGV[3]), tonumber(ARGV[4]), tonumbe
 local index, window, nbytes = ARGV[6], tonumber(ARGV[7]), tonumber(ARGV[8])
 local max_sessions, max_bytes, min_idle = tonumber(ARGV[9]), tonumber(ARGV[10]), tonumber(ARGV[11])
 local fk, mk = P .. 'f:' .. m, P .. 'm:' .. m
-local sent = #ARGV - 16
+local sent = #ARGV - 17
 local last = redis.call('HGET', mk, 'last')
 if last and not after(index, last) then
   if redis.call('ZREM', P .. 'res', m) == 1 then tenant_add(m, -1) end
@@ -202,10 +210,10 @@ if not last then
     tenant_add(m, 1)
   end
 end
-for k = 17, #ARGV do redis.call('RPUSH', fk, ARGV[k]) end
+for k = 18, #ARGV do redis.call('RPUSH', fk, ARGV[k]) end
 redis.call('LTRIM', fk, -T, -1)
 redis.call('HSET', mk, 'probability', ARGV[12], 'uncertainty', ARGV[13], 'uncertain', ARGV[14],
-  'created_at', ARGV[15], 'updated_at', ARGV[16], 'last', index)
+  'created_at', ARGV[15], 'updated_at', ARGV[16], 'last', index, 'predictions', ARGV[17])
 redis.call('PEXPIRE', fk, ttl_ms)
 redis.call('PEXPIRE', mk, ttl_ms)
 redis.call('ZADD', P .. 'lru', ARGV[16], m)
@@ -285,6 +293,19 @@ def key_prefix(namespace: str) -> str:
 
 def _text(value: bytes | str) -> str:
     return value.decode() if isinstance(value, bytes) else value
+
+
+def _predictions_text(predictions: tuple[FramePrediction, ...]) -> str:
+    """The window's answers as compact JSON rows ``[frame_index, p, u, uncertain]``."""
+    rows = [[p.frame_index, p.collision_probability, p.uncertainty, int(p.uncertain)]
+            for p in predictions]  # fmt: skip
+    return json.dumps(rows, separators=(",", ":"))
+
+
+def _predictions(text: str) -> tuple[FramePrediction, ...]:
+    return tuple(
+        FramePrediction(int(k), float(p), float(u), bool(c)) for k, p, u, c in json.loads(text)
+    )
 
 
 class RedisStore(SessionStore):
@@ -408,6 +429,7 @@ class RedisStore(SessionStore):
             uncertain=meta["uncertain"] == "1",
             created_at=float(meta["created_at"]),
             updated_at=float(meta["updated_at"]),
+            predictions=_predictions(meta.get("predictions", "[]")),
         )
 
     async def put(self, state: SessionState) -> None:
@@ -446,6 +468,7 @@ class RedisStore(SessionStore):
             int(state.uncertain),
             repr(state.created_at),
             repr(state.updated_at),
+            _predictions_text(state.predictions),
             *(frame_to_bytes(f) for f in frames),
             detail=_APPEND_UNKNOWN,
         )
@@ -484,6 +507,21 @@ class RedisStore(SessionStore):
 
     async def count(self) -> int:
         return int(await self._call(lambda: self._redis.zcard(self.prefix + "lru")))
+
+    async def recent(self, prefix: str, limit: int) -> list[tuple[str, float]]:
+        # ZSCAN filters in Redis (the key alphabets hold no glob character); sorted here.
+        oldest = self.now() - self.ttl_s
+
+        async def scan() -> list[tuple[str, float]]:
+            lru, match = self.prefix + "lru", prefix + "*"
+            return [
+                (_text(m), float(score))
+                async for m, score in self._redis.zscan_iter(lru, match=match, count=1000)
+                if float(score) >= oldest
+            ]
+
+        found = await self._call(scan)
+        return sorted(found, key=lambda item: -item[1])[:limit]
 
     async def tenant_count(self, tenant: str) -> int:
         """Sessions ``tenant`` holds, stored or reserved (what its quota counts)."""

@@ -30,9 +30,11 @@ def test_openapi_yaml_equals_what_the_app_serves(client: TestClient) -> None:
 def test_openapi_documents_the_contract(client: TestClient) -> None:
     spec = client.get("/openapi.json").json()
     assert set(spec["paths"]) == {
+        "/v1/sessions",
         "/v1/sessions/{session_id}/frames",
         "/v1/sessions/{session_id}",
         "/v1/sessions/{session_id}/graph",
+        "/v1/sessions/{session_id}/predictions",
         "/v1/predict",
         "/v1/model",
         "/health/live",
