@@ -77,9 +77,9 @@ soak: $(VENV)/.dev
 openapi: $(VENV)/.dev
 	$(BIN)/curve openapi openapi.yaml
 
-# Regenerates the README's settings table from service.settings.Settings (a test checks it).
+# Regenerates the settings table of docs/service.md from service.settings.Settings (a test checks it).
 docs: $(VENV)/.dev
-	$(BIN)/python -m service.settings_doc README.md
+	$(BIN)/python -m service.settings_doc docs/service.md
 
 # Re-resolves requirements/*.lock in fresh virtualenvs (needs the package registries).
 lock:

@@ -1,8 +1,8 @@
-"""The README's settings table, generated from :class:`~service.settings.Settings` (one source).
+"""The settings table of docs/service.md, generated from :class:`~service.settings.Settings`.
 
-    python -m service.settings_doc README.md   # (make docs) rewrites the marked section
+    python -m service.settings_doc docs/service.md   # (make docs) rewrites the marked section
 
-A test keeps the README equal to what this renders, so a default cannot drift.
+A test keeps docs/service.md equal to what this renders, so a default cannot drift.
 """
 
 from __future__ import annotations
@@ -47,5 +47,5 @@ def with_table(text: str) -> str:
 
 
 if __name__ == "__main__":
-    target = Path(sys.argv[1] if len(sys.argv) > 1 else "README.md")
+    target = Path(sys.argv[1] if len(sys.argv) > 1 else "docs/service.md")
     target.write_text(with_table(target.read_text()))

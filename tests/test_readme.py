@@ -19,12 +19,14 @@ import re
 import shlex
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
+from curve_core.cli import discover
+from service import errors
 from tests.live_server import live_server
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -157,6 +159,39 @@ def test_the_readme_has_its_examples() -> None:
     # Each example shows what it prints, but a command that prints nothing.
     for example in examples:
         assert example.expected or example.kind == "shell", f"README.md:{example.line}"
+
+
+SERVE_EXTRAS = {"serve", "client"}  # what `make serve` installs (requirements/serve.lock)
+
+
+def command_table() -> str:
+    """The README's command list, from the commands themselves (``curve --help``'s lines)."""
+    rows = ["| command | what it does | installed by |", "| --- | --- | --- |"]
+    for command in sorted(discover(), key=lambda c: c.name):
+        needs = "`make serve`" if set(command.extras) <= SERVE_EXTRAS else "`make test`"
+        rows.append(f"| `curve {command.name}` | {command.help} | {needs} |")
+    return "\n".join(rows)
+
+
+def error_table() -> str:
+    """The README's error list, from every problem kind the service defines."""
+    kinds = [v for v in vars(errors).values() if isinstance(v, errors.ProblemKind)]
+    rows = ["| `type` (`urn:curve:problem:…`) | status | title |", "| --- | --- | --- |"]
+    for kind in sorted(kinds, key=lambda k: (k.status, k.slug)):
+        rows.append(f"| `{kind.slug}` | {kind.status} | {kind.title} |")
+    return "\n".join(rows)
+
+
+def _block(text: str, name: str) -> str:
+    start, end = f"<!-- {name}:start -->\n", f"\n<!-- {name}:end -->"
+    assert start in text and end in text, f"README.md has no {name} block"
+    return text.split(start, 1)[1].split(end, 1)[0]
+
+
+@pytest.mark.parametrize(("name", "render"), [("commands", command_table), ("errors", error_table)])
+def test_the_readmes_lists_are_the_codes(name: str, render: Callable[[], str]) -> None:
+    shown, wanted = _block((ROOT / "README.md").read_text(), name), render()
+    assert shown == wanted, f"README.md's {name} block is stale; it should read:\n{wanted}"
 
 
 @pytest.mark.slow

@@ -1,4 +1,5 @@
-"""``openapi.yaml`` is what the app serves; the README settings table and make targets hold.
+"""``openapi.yaml`` is what the app serves; the settings table (docs/service.md) and make targets
+hold.
 
 (``docker-compose.yml`` and the image: tests/deploy/test_stack_config.py.)
 """
@@ -74,9 +75,9 @@ def test_problem_types_are_distinct() -> None:
     assert all(k.type.startswith("urn:curve:problem:") for k in kinds)
 
 
-def test_readme_settings_table_is_generated_from_the_settings_model() -> None:
-    readme = (ROOT / "README.md").read_text()
-    assert with_table(readme) == readme, "README settings table is stale: run `make docs`"
+def test_the_settings_table_is_generated_from_the_settings_model() -> None:
+    doc = (ROOT / "docs" / "service.md").read_text()
+    assert with_table(doc) == doc, "the settings table of docs/service.md is stale: run `make docs`"
     for name in Settings.model_fields:
         assert f"`{env_name(name)}`" in settings_table()
 
