@@ -11,7 +11,7 @@ SUPPORTED_PYTHON := 3.11
 TORCH_INDEX ?=
 PIP := $(BIN)/python -m pip install --quiet $(if $(TORCH_INDEX),--extra-index-url $(TORCH_INDEX))
 
-.PHONY: serve test lint check-python install install-serve bench bench-scale bench-model soak openapi docs lock clean
+.PHONY: serve test test-fast lint check-python install install-serve bench bench-scale bench-model soak openapi docs lock clean
 
 $(BIN)/python:
 	@$(PYTHON) -c 'import sys; v = "%d.%d" % sys.version_info[:2]; sys.exit(None if v == "$(SUPPORTED_PYTHON)" else "Python $(SUPPORTED_PYTHON) is required; $(PYTHON) is " + v)'
@@ -49,6 +49,11 @@ lint: $(VENV)/.dev
 # pytest exits 5 when it collects no test, which fails this target like any other failure.
 test: check-python lint
 	$(BIN)/python -m pytest
+
+# The inner loop: every test but those marked slow (live servers, Redis, Prometheus, the shipped
+# model's suites); `make test` still runs them all.
+test-fast: check-python lint
+	$(BIN)/python -m pytest -m "not slow"
 
 # Echo ceiling, the service with and without batching, the naive baseline, model work and the
 # memory of 10,000 sessions, in one run; rewrites the figures in BENCHMARKS.md (about 5 minutes).

@@ -24,6 +24,12 @@ def _seed() -> None:
 
 
 @pytest.fixture
+def anyio_backend() -> str:
+    """``@pytest.mark.anyio`` tests run on asyncio (the service's loop) only."""
+    return "asyncio"
+
+
+@pytest.fixture
 def make_config() -> Callable[..., CurveConfig]:
     """``make_config(**overrides)`` -> a tiny config."""
     return tiny_config

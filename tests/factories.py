@@ -1,4 +1,5 @@
-"""Test helpers shared by suites: the one factory of model configs, and module comparison."""
+"""Test helpers shared by suites: the one factory of model configs, random feature frames and
+module comparison."""
 
 from __future__ import annotations
 
@@ -31,3 +32,14 @@ def state_dicts_equal(a: torch.nn.Module, b: torch.nn.Module) -> bool:
     """Bit-exact comparison of two modules' parameters and buffers."""
     sa, sb = a.state_dict(), b.state_dict()
     return sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def random_frames(f: int, n: int) -> torch.Tensor:
+    """Plausible features: boxes in [0, 1] with sizes, a one-hot category per row."""
+    corners = torch.rand(f, n, 4)
+    lo, hi = (
+        torch.minimum(corners[..., :2], corners[..., 2:]),
+        torch.maximum(corners[..., :2], corners[..., 2:]),
+    )
+    cats = torch.nn.functional.one_hot(torch.randint(0, 9, (f, n)), 9).float()
+    return torch.cat([lo, hi, hi - lo, cats], dim=-1)

@@ -22,6 +22,9 @@ from curve_client.results import FieldError, FrameResponse
 from tests.live_server import live_server
 from tests.service.helpers import WINDOW, frame_json, random_sequence
 
+# A live server for the module (a process importing torch, loading a checkpoint).
+pytestmark = pytest.mark.slow
+
 KEY = "sekret-key-0123456789"
 FRAMES = [frame_json(f) for f in random_sequence(31, 8)]
 

@@ -13,6 +13,9 @@ from curve_core.cli import main
 from tests.live_server import live_server
 from tests.service.helpers import frame_json, random_sequence
 
+# A live server for the module.
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def server(checkpoint_path: Path) -> Iterator[str]:

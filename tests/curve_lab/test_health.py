@@ -9,7 +9,7 @@ from curve_core.features import CATEGORY_INDEX
 from curve_core.model.curve import CurveModel
 from curve_lab.dataset import SequenceTensors
 from curve_lab.health import graph_health, relation_spread, training_health
-from tests.curve_core.model.test_curve import random_frames
+from tests.factories import random_frames
 
 
 def one_sequence(n: int = 7, clutter: int = 2) -> SequenceTensors:

@@ -10,7 +10,7 @@ from curve_lab import posthoc
 from curve_lab.metrics import calibration_metrics, expected_calibration_error, separation_auroc
 from curve_lab.posthoc import fit_posthoc, platt_scaling, posthoc_figures
 from curve_lab.train import predict
-from tests.curve_lab.test_train import toy_sequences
+from tests.curve_lab.helpers import toy_sequences
 from tests.factories import tiny_config
 
 

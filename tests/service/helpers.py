@@ -1,21 +1,28 @@
-"""Test helpers of the service suite: the small config, frame makers, the reference model run."""
+"""Test helpers of the service suite: the small config, frame makers, the reference model run,
+the in-process async client, ``/metrics`` samples and a store record."""
 
 from __future__ import annotations
 
 import asyncio
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
+from contextlib import asynccontextmanager
 from typing import Any
 
+import httpx
 import numpy as np
 import torch
 from fastapi import FastAPI
+from fastapi.testclient import TestClient
+from prometheus_client.parser import text_string_to_metric_families
 
 from curve_core.batching import sequences_to_tensors
-from curve_core.features import Detection, Frame, frame_features
+from curve_core.features import Anchor, Detection, Frame, FrameBoxes, frame_features
 from curve_core.frame_json import frame_to_json
+from curve_core.graph import EDGE_DTYPE, node_block
 from curve_core.model.curve import CurveModel
+from service.records import GraphFrame
 
 WINDOW = 4
 # The service suite's model size (through the one config factory, tests/factories.py).
@@ -92,6 +99,48 @@ class FakeClock:
 def frame_json(frame: Frame, **changes: Any) -> dict[str, Any]:
     """The API body of ``frame``, with top-level fields replaced by ``changes``."""
     return {**frame_to_json(frame), **changes}
+
+
+FRAMES = [frame_json(f) for f in random_sequence(11, 8)]
+
+
+def frame(index: int) -> dict[str, Any]:
+    return {**FRAMES[index % len(FRAMES)], "frame_index": index}
+
+
+def sample(client: TestClient | None, text: str | None, name: str, **labels: str) -> float:
+    """One sample's value from ``/metrics``."""
+    text = text if text is not None else client.get("/metrics").text  # type: ignore[union-attr]
+    for family in text_string_to_metric_families(text):
+        for s in family.samples:
+            if s.name == name and all(s.labels.get(k) == v for k, v in labels.items()):
+                return s.value
+    raise KeyError(name)
+
+
+@asynccontextmanager
+async def running(app: FastAPI) -> AsyncIterator[httpx.AsyncClient]:
+    """The app with its lifespan, behind an in-process async client."""
+    async with app.router.lifespan_context(app):
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://test") as client:
+            yield client
+
+
+def record(index: int, dim: int = 3) -> GraphFrame:
+    """A hand-made processed frame: one anchor, two detections, two edges."""
+    anchors = [Anchor("ego", "ego_car", (0.42, 0.86, 0.58, 1.0))]
+    detections = [Detection("car", (1.0, 2.0, 3.0, 4.0), 7), Detection("ped", (5.5, 6.0, 7.0, 9.1))]
+    edges = np.array([(1, 0, 2, 0.9, 0.4, 1.0), (2, 0, 5, 1 / 3, 0.123456789, 0.7)], EDGE_DTYPE)
+    return GraphFrame(
+        frame_index=index,
+        timestamp=index / 10,
+        width=128,
+        height=72,
+        nodes=node_block(anchors, FrameBoxes.from_frame(Frame(128, 72, detections))),
+        edges=edges,
+        embedding=np.arange(dim, dtype=np.float32) / 7 + index,
+    )
 
 
 class Gate:

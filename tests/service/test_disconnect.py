@@ -12,15 +12,9 @@ from prometheus_client.parser import text_string_to_metric_families
 
 from service.auth import DEFAULT_TENANT
 from service.main import create_app
-from tests.service.helpers import Gate, frame_json, random_sequence, until
-from tests.service.test_limits import running
+from tests.service.helpers import Gate, frame_json, random_sequence, running, until
 
 FRAMES = [frame_json(f) for f in random_sequence(5, 4)]
-
-
-@pytest.fixture
-def anyio_backend() -> str:
-    return "asyncio"
 
 
 async def post_then_disconnect(

@@ -18,16 +18,10 @@ from prometheus_client.parser import text_string_to_metric_families
 from service.drain import Drain
 from service.main import create_app
 from tests.live_server import free_port, start_server, stop, wait_ready
-from tests.service.helpers import WINDOW, Gate, frame_json, random_sequence
-from tests.service.test_limits import running
+from tests.service.helpers import WINDOW, Gate, frame_json, random_sequence, running
 
 FRAMES = [frame_json(f) for f in random_sequence(3, WINDOW)]
 PROBLEM = "application/problem+json"
-
-
-@pytest.fixture
-def anyio_backend() -> str:
-    return "asyncio"
 
 
 def rejected(text: str, reason: str) -> float:

@@ -10,7 +10,7 @@ from fastapi.testclient import TestClient
 
 from curve_core.checkpoint import CheckpointError, load_checkpoint
 from service.main import create_app
-from tests.service.test_limits import frame, running, sample, until
+from tests.service.helpers import frame, running, sample, until
 
 
 @pytest.mark.anyio

@@ -4,36 +4,25 @@ from __future__ import annotations
 
 import asyncio
 import time
-from collections.abc import AsyncIterator
-from contextlib import asynccontextmanager
 from typing import Any
 
 import httpx
 import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
-from prometheus_client.parser import text_string_to_metric_families
 
 from service.auth import DEFAULT_TENANT
 from service.main import create_app
 from service.settings import Settings
-from tests.service.helpers import WINDOW, FakeClock, Gate, frame_json, random_sequence, until
-
-FRAMES = [frame_json(f) for f in random_sequence(11, 8)]
-
-
-def frame(index: int) -> dict[str, Any]:
-    return {**FRAMES[index % len(FRAMES)], "frame_index": index}
-
-
-def sample(client: TestClient | None, text: str | None, name: str, **labels: str) -> float:
-    """One sample's value from ``/metrics``."""
-    text = text if text is not None else client.get("/metrics").text  # type: ignore[union-attr]
-    for family in text_string_to_metric_families(text):
-        for s in family.samples:
-            if s.name == name and all(s.labels.get(k) == v for k, v in labels.items()):
-                return s.value
-    raise KeyError(name)
+from tests.service.helpers import (
+    WINDOW,
+    FakeClock,
+    Gate,
+    frame,
+    running,
+    sample,
+    until,
+)
 
 
 # --------------------------------------------------------------------------- eviction
@@ -148,20 +137,6 @@ def test_api_keys_from_the_environment(monkeypatch, checkpoint_path) -> None:
 
 
 # --------------------------------------------------------------------------- async helpers
-@pytest.fixture
-def anyio_backend() -> str:
-    return "asyncio"
-
-
-@asynccontextmanager
-async def running(app: FastAPI) -> AsyncIterator[httpx.AsyncClient]:
-    """The app with its lifespan, behind an in-process async client."""
-    async with app.router.lifespan_context(app):
-        transport = httpx.ASGITransport(app=app)
-        async with httpx.AsyncClient(transport=transport, base_url="http://test") as client:
-            yield client
-
-
 def slow_compute(app: FastAPI, delay_s: float) -> None:
     worker = app.state.engine.worker
     compute = worker.compute

@@ -32,17 +32,20 @@ def test_every_named_metric_is_exposed(client: TestClient) -> None:
     found = families(client)
     assert set(METRIC_NAMES) <= exposed_names(found)
 
-    def value(metric: str, **labels: str) -> float:
+    def value(metric: str, suffix: str | None = None, **labels: str) -> float:
+        """The family's sample with ``labels``; of a histogram, the ``suffix`` one (``_count``,
+        ``_sum``), never a bucket."""
         for s in found[metric].samples:  # type: ignore[attr-defined]
-            if all(s.labels.get(k) == v for k, v in labels.items()):
+            named = suffix is None or s.name == metric + suffix
+            if named and all(s.labels.get(k) == v for k, v in labels.items()):
                 return s.value
-        raise KeyError((metric, labels))
+        raise KeyError((metric, suffix, labels))
 
     assert value("curve_frames") == 2
     assert value("curve_sessions_active") == 1
     assert value("curve_model_info", name="curve-test", version="0.1.0") == 1
     route = "/v1/sessions/{session_id}/frames"
-    assert value("curve_http_request_duration_seconds", route=route, status="200") >= 0
+    assert value("curve_http_request_duration_seconds", "_sum", route=route, status="200") > 0
     counts = {
         (s.labels["route"], s.labels["status"]): s.value
         for s in found["curve_http_request_duration_seconds"].samples  # type: ignore[attr-defined]
@@ -50,8 +53,10 @@ def test_every_named_metric_is_exposed(client: TestClient) -> None:
     }
     assert counts[(route, "200")] == 2
     assert counts[(route, "409")] == 1
-    assert value("curve_inference_duration_seconds", stage="compute") >= 0
-    assert value("curve_graph_edges") >= 0
+    # Two frames computed (in one batch or two), each frame's kept edges observed once.
+    assert 1 <= value("curve_inference_duration_seconds", "_count", stage="compute") <= 2
+    assert value("curve_inference_duration_seconds", "_sum", stage="compute") > 0
+    assert value("curve_graph_edges", "_count") == 2
     assert value("curve_uncertainty_drift_detected") == 0
     assert value("curve_http_requests_in_flight") == 1  # the /metrics scrape itself
     assert value("curve_requests_rejected", reason="tenant_quota") == 0

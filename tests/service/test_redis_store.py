@@ -24,8 +24,10 @@ from service.store.base import SessionState, TenantStore
 from service.store.redis import RedisStore
 from tests.live_server import free_port
 from tests.redis_server import RedisServer
-from tests.service.helpers import WINDOW, FakeClock, frame_json, random_sequence
-from tests.service.test_store import record
+from tests.service.helpers import WINDOW, FakeClock, frame_json, random_sequence, record
+
+# A real redis-server for the module.
+pytestmark = pytest.mark.slow
 
 SHA_A, SHA_B = "a" * 64, "b" * 64
 
@@ -37,11 +39,6 @@ def server(redis_server: RedisServer) -> RedisServer:
         redis_server.start()
     redis_server.admin().flushall()
     return redis_server
-
-
-@pytest.fixture
-def anyio_backend() -> str:
-    return "asyncio"
 
 
 @asynccontextmanager

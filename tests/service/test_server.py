@@ -28,6 +28,7 @@ def server(checkpoint_path: Path) -> Iterator[str]:
         yield url
 
 
+@pytest.mark.slow  # a server process
 def test_sessions_over_real_http(server: str) -> None:
     frames = random_sequence(21, WINDOW + 1)
     with httpx.Client(base_url=server, timeout=10) as client:
@@ -49,6 +50,7 @@ def test_sessions_over_real_http(server: str) -> None:
         assert "curve_frames_total" in client.get("/metrics").text
 
 
+@pytest.mark.slow  # a server process
 def test_a_bad_checkpoint_stops_the_server_at_startup(tmp_path: Path) -> None:
     process = start_server(tmp_path / "missing", free_port())
     try:
@@ -64,6 +66,7 @@ def test_the_log_level_is_one_of_uvicorns_in_any_case() -> None:
         Settings(log_level="loud")
 
 
+@pytest.mark.slow  # a server process
 def test_an_unreadable_key_file_stops_start_up_with_status_2(checkpoint_path, tmp_path) -> None:
     process = start_server(checkpoint_path, free_port(), CURVE_API_KEY_FILE=str(tmp_path / "none"))
     output = process.communicate(timeout=60)[0].decode()
@@ -76,6 +79,7 @@ def low_open_files() -> None:
     resource.setrlimit(resource.RLIMIT_NOFILE, (512, 512))
 
 
+@pytest.mark.slow  # a server process
 def test_connection_limits_the_open_files_limit_cannot_fit_stop_start_up(checkpoint_path) -> None:
     process = start_server(checkpoint_path, free_port(), preexec_fn=low_open_files)
     output = process.communicate(timeout=120)[0].decode()

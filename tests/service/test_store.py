@@ -8,34 +8,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from curve_core.features import Anchor, Detection, Frame, FrameBoxes
-from curve_core.graph import EDGE_DTYPE, node_block
 from service.errors import SessionBusy, SessionCapacityExceeded
-from service.records import GraphFrame
 from service.store.base import SessionState
 from service.store.codec import CodecError, frame_from_bytes, frame_to_bytes
 from service.store.memory import MemoryStore
-from tests.service.helpers import FakeClock
-
-
-@pytest.fixture
-def anyio_backend() -> str:
-    return "asyncio"
-
-
-def record(index: int, dim: int = 3) -> GraphFrame:
-    anchors = [Anchor("ego", "ego_car", (0.42, 0.86, 0.58, 1.0))]
-    detections = [Detection("car", (1.0, 2.0, 3.0, 4.0), 7), Detection("ped", (5.5, 6.0, 7.0, 9.1))]
-    edges = np.array([(1, 0, 2, 0.9, 0.4, 1.0), (2, 0, 5, 1 / 3, 0.123456789, 0.7)], EDGE_DTYPE)
-    return GraphFrame(
-        frame_index=index,
-        timestamp=index / 10,
-        width=128,
-        height=72,
-        nodes=node_block(anchors, FrameBoxes.from_frame(Frame(128, 72, detections))),
-        edges=edges,
-        embedding=np.arange(dim, dtype=np.float32) / 7 + index,
-    )
+from tests.service.helpers import FakeClock, record
 
 
 def state(session_id: str, frames: int, now: float = 0.0, capacity: int = 4) -> SessionState:

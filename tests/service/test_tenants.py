@@ -14,8 +14,7 @@ from service.errors import TenantQuotaExceeded
 from service.main import create_app
 from service.settings import Settings
 from service.store.memory import MemoryStore
-from tests.service.helpers import FakeClock
-from tests.service.test_limits import Gate, frame, running, sample, until
+from tests.service.helpers import FakeClock, Gate, frame, running, sample, until
 
 ONE, TWO = {"X-API-Key": "key-one"}, {"Authorization": "Bearer key-two"}
 DOCS = ("/docs", "/docs/oauth2-redirect", "/redoc", "/openapi.json")

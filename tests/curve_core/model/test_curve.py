@@ -8,7 +8,7 @@ import torch
 from curve_core.config import LEGACY_V1, CurveConfig
 from curve_core.model.curve import CurveModel
 from curve_core.model.outputs import Edge
-from tests.factories import tiny_config
+from tests.factories import random_frames, tiny_config
 
 VARIANTS = [
     {},
@@ -19,17 +19,6 @@ VARIANTS = [
     {"graph_builder": "rule"},
 ]
 IDS = ["curve", "no_intervention", "no_uncertainty", "dense", "rs2g", "rule"]
-
-
-def random_frames(f: int, n: int) -> torch.Tensor:
-    """Plausible features: boxes in [0, 1] with sizes, a one-hot category per row."""
-    corners = torch.rand(f, n, 4)
-    lo, hi = (
-        torch.minimum(corners[..., :2], corners[..., 2:]),
-        torch.maximum(corners[..., :2], corners[..., 2:]),
-    )
-    cats = torch.nn.functional.one_hot(torch.randint(0, 9, (f, n)), 9).float()
-    return torch.cat([lo, hi, hi - lo, cats], dim=-1)
 
 
 def assert_same_edges(a: list[Edge], b: list[Edge]) -> None:
