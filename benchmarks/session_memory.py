@@ -39,7 +39,7 @@ async def fill(sessions: int, detections: int) -> dict[str, float]:
     settings = Settings(max_sessions=sessions, max_session_bytes=0, session_ttl_s=1e9)
     engine = Engine.load(settings, ServiceMetrics())
     await engine.start()
-    store = create_store(settings)
+    store = create_store(settings, namespace=engine.sha256, window=engine.window)
     rng = np.random.default_rng(0)
     window = engine.window
     # A pool of distinct realistic frames; each session posts T of them through the real path.

@@ -133,6 +133,8 @@ def create_app(
         engine = await asyncio.to_thread(Engine.load, settings, metrics)
         store = create_store(
             settings,
+            namespace=engine.sha256,  # verified by the engine's load
+            window=engine.window,
             on_evict=lambda reason: metrics.sessions_evicted.labels(reason=reason).inc(),
             clock=clock,
         )

@@ -5,7 +5,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from curve_core.checkpoint import read_checkpoint_json
 from service.settings import Settings
 from service.store.base import SessionState, SessionStore
 from service.store.memory import MemoryStore
@@ -14,10 +13,21 @@ from service.store.memory import MemoryStore
 def create_store(
     settings: Settings,
     *,
+    namespace: str,
+    window: int,
     on_evict: Callable[[str], None] | None = None,
     clock: Callable[[], float] | None = None,
 ) -> SessionStore:
-    """The store that ``CURVE_SESSION_STORE`` names: ``memory`` or a ``redis://`` URL."""
+    """The store that ``CURVE_SESSION_STORE`` names: ``memory`` or a ``redis://`` URL.
+
+    Args:
+        settings (Settings): the store's limits and its URL.
+        namespace (str): what a shared store's keys are prefixed with: the served checkpoint's
+            weights sha256, so replicas of another checkpoint never read these sessions.
+        window (int): T, the frames a session keeps (a shared store trims to it).
+        on_evict (Callable[[str], None], optional): called with each eviction's reason.
+        clock (Callable[[], float], optional): the store's clock (tests).
+    """
     limits: dict[str, Any] = dict(
         ttl_s=settings.session_ttl_s,
         max_sessions=settings.max_sessions,
@@ -33,15 +43,7 @@ def create_store(
         return MemoryStore(**limits)
     from service.store.redis import RedisStore  # redis-py is imported only when it is used
 
-    # Namespaced by the checkpoint's sha256 (the hash beside the weights, verified by the
-    # engine's load before the store is built).
-    document = read_checkpoint_json(settings.checkpoint)
-    return RedisStore(
-        settings.session_store,
-        namespace=str(document["sha256"]).lower(),
-        window=int(document["config"]["window"]),
-        **limits,
-    )
+    return RedisStore(settings.session_store, namespace=namespace, window=window, **limits)
 
 
 __all__ = [

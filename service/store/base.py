@@ -158,6 +158,10 @@ class SessionStore(abc.ABC):
     async def count(self) -> int: ...
 
     @abc.abstractmethod
+    async def tenant_count(self, tenant: str) -> int:
+        """Sessions ``tenant`` holds, stored or reserved (what its quota counts)."""
+
+    @abc.abstractmethod
     async def recent(self, prefix: str, limit: int) -> list[tuple[str, float]]:
         """``(key, updated_at)`` of the live sessions whose key starts with ``prefix``, most
         recently posted first, at most ``limit`` of them."""
@@ -213,6 +217,9 @@ class TenantStore(SessionStore):
 
     async def count(self) -> int:
         return await self.store.count()  # the store's capacity is shared by its tenants
+
+    async def tenant_count(self, tenant: str) -> int:
+        return await self.store.tenant_count(tenant)
 
     async def recent(self, prefix: str, limit: int) -> list[tuple[str, float]]:
         """This tenant's sessions only, by their client's ids."""

@@ -86,8 +86,7 @@ class MemoryStore(SessionStore):
             if self._per_tenant[tenant] <= 0:
                 del self._per_tenant[tenant]
 
-    def tenant_count(self, tenant: str) -> int:
-        """Sessions ``tenant`` holds, stored or reserved (what its quota counts)."""
+    async def tenant_count(self, tenant: str) -> int:
         return self._per_tenant[tenant]
 
     def _evict(self, session_id: str, reason: str) -> None:

@@ -524,7 +524,6 @@ class RedisStore(SessionStore):
         return sorted(found, key=lambda item: -item[1])[:limit]
 
     async def tenant_count(self, tenant: str) -> int:
-        """Sessions ``tenant`` holds, stored or reserved (what its quota counts)."""
         value = await self._call(lambda: self._redis.hget(self.prefix + "ten", tenant))
         return int(value or 0)
 

@@ -4,9 +4,10 @@ the in-process async client, ``/metrics`` samples and a store record."""
 from __future__ import annotations
 
 import asyncio
+import inspect
 import threading
 import time
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
 from typing import Any
 
@@ -160,9 +161,15 @@ class Gate:
         worker.compute = gated
 
 
-async def until(condition: Callable[[], bool], timeout_s: float = 5.0) -> None:
-    """Wait (polling the event loop) until ``condition()`` holds; fail after ``timeout_s``."""
+async def until(condition: Callable[[], bool | Awaitable[bool]], timeout_s: float = 5.0) -> None:
+    """Wait (polling the event loop) until ``condition()`` holds (it may be a coroutine
+    function); fail after ``timeout_s``."""
     deadline = time.monotonic() + timeout_s
-    while not condition():
+    while True:
+        held = condition()
+        if inspect.isawaitable(held):
+            held = await held
+        if held:
+            return
         assert time.monotonic() < deadline, "condition not reached"
         await asyncio.sleep(0.001)

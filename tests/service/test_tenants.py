@@ -273,9 +273,13 @@ async def test_new_sessions_racing_against_the_quota_admit_exactly_the_quota(
             for i in range(racing)
         ]
         two = asyncio.create_task(client.post("/v1/sessions/s0/frames", json=frame(0), headers=TWO))
+
         # Every request of one is either admitted (reserved) or already answered.
-        await until(lambda: store.tenant_count("one") + sum(t.done() for t in ones) == racing)
-        assert store.tenant_count("one") == quota
+        async def admitted_or_answered() -> bool:
+            return await store.tenant_count("one") + sum(t.done() for t in ones) == racing
+
+        await until(admitted_or_answered)
+        assert await store.tenant_count("one") == quota
         refused = [t.result() for t in ones if t.done()]
         assert len(refused) == racing - quota
         assert all(r.status_code == 429 for r in refused)
@@ -288,7 +292,7 @@ async def test_new_sessions_racing_against_the_quota_admit_exactly_the_quota(
         for i in range(racing):
             got = await client.get(f"/v1/sessions/s{i}", headers=ONE)
             assert got.status_code == (200 if f"s{i}" in admitted else 404)
-        assert store.tenant_count("one") == quota and store.tenant_count("two") == 1
+        assert await store.tenant_count("one") == quota and await store.tenant_count("two") == 1
         text = (await client.get("/metrics")).text
         rejected = sample(None, text, "curve_requests_rejected_total", reason="tenant_quota")
         assert rejected == racing - quota
@@ -304,7 +308,7 @@ async def test_a_failed_first_frame_gives_its_quota_slot_back(make_settings) -> 
             "/v1/sessions/a/frames", json=frame(0), headers={"X-Request-Timeout": "0.05"}
         )
         assert timed_out.status_code == 503  # its reservation was released
-        assert app.state.store.tenant_count("default") == 0
+        assert await app.state.store.tenant_count("default") == 0
         gate.opened.set()
         assert (await client.post("/v1/sessions/b/frames", json=frame(0))).status_code == 200
 
@@ -324,18 +328,18 @@ async def test_the_per_tenant_count_follows_every_way_in_and_out() -> None:
     await one.put(state("a"))  # the reservation becomes the session
     await one.put(state("a"))  # an update is no new session
     await two.put(state("x"))  # stored without a reservation
-    assert (store.tenant_count("one"), store.tenant_count("two")) == (1, 1)
+    assert (await store.tenant_count("one"), await store.tenant_count("two")) == (1, 1)
     await one.reserve("b")
     await one.release("b")
     await one.release("b")  # twice: counted once
-    assert store.tenant_count("one") == 1
+    assert await store.tenant_count("one") == 1
     await one.reserve("b")
     with pytest.raises(TenantQuotaExceeded, match="CURVE_TENANT_MAX_SESSIONS"):
         await one.reserve("c")
     await one.put(state("b"))
-    assert await one.delete("a") and store.tenant_count("one") == 1
+    assert await one.delete("a") and await store.tenant_count("one") == 1
     clock.advance(11)
     assert await store.sweep() == 2  # b and x expire
-    assert (store.tenant_count("one"), store.tenant_count("two")) == (0, 0)
+    assert (await store.tenant_count("one"), await store.tenant_count("two")) == (0, 0)
     with pytest.raises(ValueError, match="max_sessions_per_tenant"):
         MemoryStore(ttl_s=10, max_sessions=3, max_sessions_per_tenant=0)
