@@ -1,18 +1,20 @@
 #!/usr/bin/env bash
-# curve-v3's runs: every variant fine-tuned for 15 epochs from its own curve-v2-recipe training
+# curve-v3's runs: every variant trained 20 more epochs from its own curve-v2-recipe training
 # (the windows protocol's runs, reports/windows/parts; CURVE's are the curve_paper parts, curve-v2's
 # seeds) with counterfactual clutter and the relative paired consistency term
 # (curve_lab/counterfactual.py), the best epoch chosen on validation with its clutter resampled,
 # the same data as curve-v2's. One process per (variant, seed), JOBS at a time (one torch thread
-# each). Resumable: a part whose evaluation.json exists is skipped. Trained from scratch with the
-# relative term, 2 of 3 seeds never learnt the label (reports/v3/parts/curve_scratch-seed*.log).
+# each). Resumable: a part whose evaluation.json exists is skipped. From scratch, the relative
+# term kept 3 of 4 runs from learning the label at all (reports/v3/parts/curve_scratch*-seed*.log;
+# the two that learnt: curve_scratch-seed1, curve_scratch_ramp-seed0, trained with
+# --relative-consistency [--consistency-warmup-epochs 5] and the flags of scripts/retrain-v2.sh).
 # Usage: [ORDER="variant:seed ..."] scripts/retrain-v3.sh [JOBS]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 jobs=${1:-2}
-epochs=15
+epochs=20
 export common_str="--protocol windows --threads 1 --source 1500 --shifted 600
-    --windows-per-episode 4 --epochs $epochs --patience $epochs --lr 3e-4 --no-adaptation
+    --windows-per-episode 4 --epochs $epochs --patience $epochs --lr 1e-3 --no-adaptation
     --relative-consistency --select-counterfactual"
 export parts=reports/v3/parts curve=.venv/bin/curve
 order=${ORDER:-"curve:0 curve:1 curve:2 dense_gcn:0 dense_gcn:1 dense_gcn:2 no_intervention:0
