@@ -1,8 +1,9 @@
 """``curve diagnose``: the diagnostic sets measured on saved models, merged into a report.
 
 Models are the checkpoints ``curve evaluate`` saves per run (``parts/*/models/*``) and the
-shipped checkpoint; each is matched to its run in the report by variant (the checkpoint's
-``name``) and seed (``provenance.seed``), so no model is retrained.
+shipped checkpoint; each is matched to its run in the report by variant (the run it was
+shipped from, ``provenance.variant``, else the checkpoint's ``name``) and seed
+(``provenance.seed``), so no model is retrained.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ def diagnose_report(
 ) -> EvaluationReport:
     """Measure every model on the report's diagnostic sets; rewrite the report beside it.
 
-    ``checkpoint`` (the shipped model, also the report's ``curve`` seed-0 run) gets its own
+    ``checkpoint`` (the shipped model, also one of the report's runs) gets its own
     figures as ``cue_effect`` and ``shift_decomposition`` in its JSON, and the merged tables.
     """
     report = EvaluationReport.from_dict(json.loads(report_path.read_text()))
@@ -52,7 +53,8 @@ def diagnose_report(
     paths = [*models, *([checkpoint] if checkpoint is not None else [])]
     for path in paths:
         loaded = load_checkpoint(path)
-        key = (loaded.meta["name"], int(loaded.meta.get("provenance", {}).get("seed", 0)))
+        prov = loaded.meta.get("provenance", {})
+        key = (prov.get("variant") or loaded.meta["name"], int(prov.get("seed", 0)))
         if key not in runs:
             raise ValueError(f"{path}: no run {key[0]} seed {key[1]} in {report_path}")
         figures = diagnose(loaded.model, sets)

@@ -17,7 +17,6 @@ models=$(ls $parts/*/models/*.json)
 shipped=${1:-$parts/curve_scratch-seed1/models/curve_scratch-seed1.json}
 "$curve" posthoc --threads 1 --ship "$shipped" weights/curve-v3
 "$curve" report $parts/*/evaluation.json --out reports/v3 --checkpoint weights/curve-v3
-others=$(ls $parts/*/models/*.json | grep -v "$shipped")
-"$curve" diagnose reports/v3/evaluation.json --models $others --checkpoint weights/curve-v3
+"$curve" diagnose reports/v3/evaluation.json --models $models --checkpoint weights/curve-v3
 "$curve" plot reports/v3/evaluation.json --out reports/v3/plots
 "$curve" bench behaviour weights/curve-v3 --json reports/v3/behaviour.json | tee reports/v3/behaviour.md

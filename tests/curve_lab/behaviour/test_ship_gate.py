@@ -25,27 +25,22 @@ SHIPPED_CHECKPOINT = Path(Settings.model_fields["checkpoint"].default)
 
 # curve-v3 (weights/README.md, "Behavioural suite"): the rows it fails, as measured at shipping.
 KNOWN_FAILURES: dict[str, frozenset[tuple[str, str]]] = {
-    "b5b1ba926eb0214063603665dbc3f417ae33b42d8b3a12f37dce45c3c18bc991": frozenset(
+    "6e2eb2e491fb96ba0cdbd8828c7a009dfa1542ed8f996e83a981bf6f37742692": frozenset(
         {
-            ("closing_lead > steady_traffic", "AUC"),  # 0.782
-            ("closing_lead > passing_vehicle", "AUC"),  # 0.392
-            ("closing_lead > parked_cars", "AUC"),  # 0.616
-            ("closing_lead > stopped_traffic", "AUC"),  # 0.567
-            ("braking_lead > passing_vehicle", "AUC"),  # 0.506
-            ("braking_lead > parked_cars", "AUC"),  # 0.667
-            ("braking_lead > stopped_traffic", "AUC"),  # 0.684
-            ("crossing_pedestrian > passing_vehicle", "AUC"),  # 0.517
-            ("crossing_pedestrian > parked_cars", "AUC"),  # 0.664
-            ("crossing_pedestrian > stopped_traffic", "AUC"),  # 0.654
-            ("clutter_added", "mean |Δlogit|"),  # 0.497
-            ("clutter_added", "p95 |Δlogit|"),  # 1.189
-            ("clutter_flickering", "mean |Δlogit|"),  # 0.250
-            ("clutter_flickering", "p95 |Δlogit|"),  # 0.582
-            ("clutter_removed", "mean |Δlogit|"),  # 0.182
-            ("clutter_removed", "p95 |Δlogit|"),  # 0.588
-            ("clutter_moved", "mean |Δlogit|"),  # 0.201
-            ("clutter_moved", "p95 |Δlogit|"),  # 0.595
-            ("faster_approach", "share higher"),  # 0.042
+            ("closing_lead > steady_traffic", "AUC"),  # 0.689
+            ("closing_lead > passing_vehicle", "AUC"),  # 0.299
+            ("closing_lead > parked_cars", "AUC"),  # 0.604
+            ("closing_lead > stopped_traffic", "AUC"),  # 0.512
+            ("braking_lead > steady_traffic", "AUC"),  # 0.822
+            ("braking_lead > passing_vehicle", "AUC"),  # 0.411
+            ("braking_lead > parked_cars", "AUC"),  # 0.638
+            ("braking_lead > stopped_traffic", "AUC"),  # 0.654
+            ("cut_in_right > parked_cars", "AUC"),  # 0.838
+            ("crossing_pedestrian > passing_vehicle", "AUC"),  # 0.375
+            ("crossing_pedestrian > parked_cars", "AUC"),  # 0.605
+            ("crossing_pedestrian > stopped_traffic", "AUC"),  # 0.701
+            ("faster_approach", "share higher"),  # 0.062
+            ("smaller_gap", "share higher"),  # 0.875
         }
     ),
 }
