@@ -11,8 +11,8 @@ import sys
 from pathlib import Path
 
 from curve_core.checkpoint import load_checkpoint, save_checkpoint
+from curve_lab.finalise import STRUCTURAL
 
-STRUCTURAL = ("format_version", "name", "version", "weights_file", "sha256", "config", "tau")
 PARTS = Path(__file__).resolve().parents[1] / "reports/v3/parts"
 
 
