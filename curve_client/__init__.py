@@ -23,6 +23,8 @@ if TYPE_CHECKING:
         ResponseError,
         SessionGraph,
         SessionInfo,
+        SessionList,
+        SessionPredictions,
     )
     from curve_client.retry import NO_RETRIES, RetryPolicy
 
@@ -36,6 +38,8 @@ _EXPORTS = {
     "ResponseError": "curve_client.results",
     "SessionGraph": "curve_client.results",
     "SessionInfo": "curve_client.results",
+    "SessionList": "curve_client.results",
+    "SessionPredictions": "curve_client.results",
     "NO_RETRIES": "curve_client.retry",
     "RetryPolicy": "curve_client.retry",
 }
@@ -51,6 +55,8 @@ __all__ = [
     "RetryPolicy",
     "SessionGraph",
     "SessionInfo",
+    "SessionList",
+    "SessionPredictions",
 ]
 
 

@@ -27,6 +27,8 @@ from curve_client.results import (
     ResponseError,
     SessionGraph,
     SessionInfo,
+    SessionList,
+    SessionPredictions,
     decode,
 )
 from curve_client.retry import RetryPolicy
@@ -77,7 +79,9 @@ GRAPH = Route("GET", "/v1/sessions/{session_id}/graph", SessionGraph)
 DELETE = Route("DELETE", "/v1/sessions/{session_id}", None)
 PREDICT = Route("POST", "/v1/predict", PredictResponse)
 MODEL = Route("GET", "/v1/model", ModelInfo)
-ROUTES = (POST_FRAME, SESSION, GRAPH, DELETE, PREDICT, MODEL)
+SESSIONS = Route("GET", "/v1/sessions", SessionList)
+PREDICTIONS = Route("GET", "/v1/sessions/{session_id}/predictions", SessionPredictions)
+ROUTES = (POST_FRAME, SESSION, GRAPH, DELETE, PREDICT, MODEL, SESSIONS, PREDICTIONS)
 
 
 @dataclass(frozen=True)
@@ -135,8 +139,14 @@ def _timeout_header(seconds: float | None) -> dict[str, str] | None:
     return None if seconds is None else {TIMEOUT_HEADER: f"{seconds:g}"}
 
 
-def get(route: Route, policy: RetryPolicy, rng: random.Random, session_id: str | None) -> Call[T]:
-    data = yield from _document(route.request(session_id), policy, rng)
+def get(
+    route: Route,
+    policy: RetryPolicy,
+    rng: random.Random,
+    session_id: str | None,
+    params: Mapping[str, str] | None = None,
+) -> Call[T]:
+    data = yield from _document(route.request(session_id, params=params), policy, rng)
     return decode(route.result, data)  # type: ignore[arg-type]
 
 

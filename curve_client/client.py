@@ -29,6 +29,8 @@ from curve_client.results import (
     PredictResponse,
     SessionGraph,
     SessionInfo,
+    SessionList,
+    SessionPredictions,
 )
 from curve_client.retry import RetryPolicy
 
@@ -91,6 +93,12 @@ class _Calls:
 
     def model(self) -> Call[ModelInfo]:
         return calls.get(calls.MODEL, self.retry, self.rng, None)
+
+    def sessions(self, limit: int) -> Call[SessionList]:
+        return calls.get(calls.SESSIONS, self.retry, self.rng, None, {"limit": str(limit)})
+
+    def predictions(self, session_id: str) -> Call[SessionPredictions]:
+        return calls.get(calls.PREDICTIONS, self.retry, self.rng, session_id)
 
 
 class CurveClient:
@@ -193,6 +201,14 @@ class CurveClient:
         """The served checkpoint: name, version, sha256, window, config, reference."""
         return self._run(self._calls.model())
 
+    def sessions(self, *, limit: int = 100) -> SessionList:
+        """The tenant's live sessions, most recently posted first (at most ``limit``, 1..1000)."""
+        return self._run(self._calls.sessions(limit))
+
+    def predictions(self, session_id: str) -> SessionPredictions:
+        """What each frame of a session's window was answered, oldest first."""
+        return self._run(self._calls.predictions(session_id))
+
     def close(self) -> None:
         self.http.close()
 
@@ -289,6 +305,12 @@ class AsyncCurveClient:
 
     async def model(self) -> ModelInfo:
         return await self._run(self._calls.model())
+
+    async def sessions(self, *, limit: int = 100) -> SessionList:
+        return await self._run(self._calls.sessions(limit))
+
+    async def predictions(self, session_id: str) -> SessionPredictions:
+        return await self._run(self._calls.predictions(session_id))
 
     async def aclose(self) -> None:
         await self.http.aclose()

@@ -138,6 +138,37 @@ class SessionGraph(Document):
 
 
 @dataclass(frozen=True, kw_only=True)
+class SessionSummary(Document):
+    session_id: str
+    idle_s: float  # seconds since the session's last frame
+
+
+@dataclass(frozen=True, kw_only=True)
+class SessionList(Document):
+    """The caller's tenant's live sessions, most recently posted first."""
+
+    sessions: tuple[SessionSummary, ...]
+    limit: int  # at most this many are listed
+
+
+@dataclass(frozen=True, kw_only=True)
+class FramePrediction(Document):
+    frame_index: int
+    collision_probability: float
+    uncertainty: float
+    uncertain: bool
+
+
+@dataclass(frozen=True, kw_only=True)
+class SessionPredictions(Document):
+    """What each frame of a session's window was answered, oldest first."""
+
+    session_id: str
+    window: WindowInfo
+    predictions: tuple[FramePrediction, ...]
+
+
+@dataclass(frozen=True, kw_only=True)
 class ModelInfo(Document):
     name: str
     version: str

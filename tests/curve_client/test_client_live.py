@@ -75,6 +75,19 @@ def test_every_method_answers_a_typed_result(client: CurveClient) -> None:
     assert model.window == WINDOW and len(model.sha256) == 64
     assert (model.name, model.version) == (last.model.name, last.model.version)
 
+    answered = client.predictions("typed")
+    assert [p.frame_index for p in answered.predictions] == [0, 1, 2, 3]
+    assert answered.predictions[2].collision_probability == last.collision_probability
+    assert answered.predictions[2].uncertainty == last.uncertainty
+    assert answered.window == info.window
+    client.post_frame("typed-later", frame(0))
+    listed = client.sessions(limit=2)
+    assert listed.limit == 2
+    assert [s.session_id for s in listed.sessions] == ["typed-later", "typed"]
+    assert all(s.idle_s >= 0 for s in listed.sessions)
+    assert [s.session_id for s in client.sessions(limit=1).sessions] == ["typed-later"]
+    client.delete("typed-later")
+
     assert client.delete("typed") is True
     assert client.delete("typed", missing_ok=True) is False
     with pytest.raises(ProblemError) as caught:
