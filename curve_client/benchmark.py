@@ -23,8 +23,6 @@ import argparse
 import json
 import os
 import platform
-import signal
-import socket
 import subprocess
 import sys
 import time
@@ -34,18 +32,11 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
-import httpx
-
 from curve_client.loadtest import LoadConfig, run
+from curve_client.processes import child_env, free_port, http_ok, running, serve_command
 
 START, END = "<!-- bench:start -->", "<!-- bench:end -->"
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def publish(
@@ -75,38 +66,26 @@ def replace_section(current: str | None, section: str, start: str, end: str) -> 
 def server(kind: str, **env: str) -> Iterator[tuple[str, int]]:
     """Start ``kind`` (``echo``, ``naive`` or ``service``); yield its URL and PID."""
     port = free_port()
-    environ = {k: v for k, v in os.environ.items() if not k.startswith("CURVE_")}
-    environ.update(CURVE_LOG_LEVEL="warning", **env)
     uvicorn = [sys.executable, "-m", "uvicorn", "--host", "127.0.0.1", "--port", str(port),
                "--log-level", "warning", "--no-access-log"]  # fmt: skip
     command = {
         "echo": [*uvicorn, "benchmarks.echo_app:app"],
         "naive": [*uvicorn, "benchmarks.naive_app:app"],
-        "service": [sys.executable, "-m", "curve_core.cli", "serve", "--port", str(port)],
+        "service": serve_command(port),
     }[kind]
-    process = subprocess.Popen(command, env=environ, cwd=ROOT, stdout=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 120
-        while True:
-            if process.poll() is not None:
-                raise RuntimeError(f"{kind} server exited with {process.returncode}")
-            try:
-                if httpx.get(f"{url}/health/ready", timeout=1).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"{kind} server not ready after 120 s")
-            time.sleep(0.2)
+    with running(
+        command,
+        http_ok(f"{url}/health/ready"),
+        what=f"{kind} server",
+        timeout_s=120,
+        every_s=0.2,
+        grace_s=20,
+        env=child_env(CURVE_LOG_LEVEL="warning", **env),
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+    ) as process:
         yield url, process.pid
-    finally:
-        process.send_signal(signal.SIGTERM)
-        try:
-            process.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
 
 
 def closed_loop(kind: str, load: LoadConfig, **env: str) -> dict[str, Any]:

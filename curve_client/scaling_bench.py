@@ -31,7 +31,6 @@ import json
 import math
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import tempfile
@@ -47,8 +46,9 @@ import httpx
 import numpy as np
 import redis
 
-from curve_client.benchmark import ROOT, free_port, machine, publish, server
+from curve_client.benchmark import ROOT, machine, publish, server
 from curve_client.loadtest import LoadConfig, process_cpu_seconds, run
+from curve_client.processes import free_port, running
 from curve_core.checkpoint import read_checkpoint_json
 from curve_core.frame_json import synthetic_frame
 
@@ -117,31 +117,29 @@ def redis_server(binary: str, *, aof: bool) -> Iterator[tuple[str, redis.Redis]]
         if aof:
             options["appendfsync"] = "always"
         command = [binary, *(arg for k, v in options.items() for arg in (f"--{k}", v))]
-        process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         url = f"redis://127.0.0.1:{port}/0"
         client = redis.Redis.from_url(url)
         try:
-            for _ in range(200):
-                try:
-                    client.ping()
-                    break
-                except redis.ConnectionError:
-                    if process.poll() is not None:
-                        raise RuntimeError(
-                            f"redis-server exited with {process.returncode}"
-                        ) from None
-                    time.sleep(0.05)
-            else:
-                raise RuntimeError(f"redis-server did not answer on port {port}")
-            yield url, client
+            with running(
+                command,
+                lambda: _pings(client),
+                what="redis-server",
+                timeout_s=10,
+                every_s=0.05,
+                grace_s=20,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            ):
+                yield url, client
         finally:
             client.close()
-            process.send_signal(signal.SIGTERM)  # by PID: only the process started here
-            try:
-                process.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
+
+
+def _pings(client: redis.Redis) -> bool:
+    try:
+        return bool(client.ping())
+    except redis.ConnectionError:
+        return False
 
 
 def redis_snapshot(client: redis.Redis) -> dict[str, Any]:

@@ -13,9 +13,7 @@ from __future__ import annotations
 import base64
 import itertools
 import json
-import os
 import shutil
-import signal
 import subprocess
 import tempfile
 import time
@@ -28,6 +26,7 @@ import httpx
 import pytest
 from websockets.sync.client import ClientConnection, connect
 
+from curve_client.processes import running
 from tests.debian import ensure_tool
 
 
@@ -93,14 +92,11 @@ class Page:
         path.write_bytes(base64.b64decode(shot["data"]))
 
 
-def _devtools_port(profile: Path, process: subprocess.Popen[bytes], timeout_s: float) -> int:
+def _devtools_port(profile: Path) -> int | None:
     """The port Chromium chose (``--remote-debugging-port=0`` writes it to the profile)."""
-    deadline, marker = time.monotonic() + timeout_s, profile / "DevToolsActivePort"
-    while not marker.exists() or not marker.read_text().strip():
-        assert process.poll() is None, f"chromium exited {process.returncode}"
-        assert time.monotonic() < deadline, "chromium did not open its DevTools port"
-        time.sleep(0.1)
-    return int(marker.read_text().splitlines()[0])
+    marker = profile / "DevToolsActivePort"
+    text = marker.read_text().strip() if marker.exists() else ""
+    return int(text.splitlines()[0]) if text else None
 
 
 @contextmanager
@@ -114,11 +110,12 @@ def chromium_page(timeout_s: float = 60.0) -> Iterator[Page]:
             f"--user-data-dir={profile}", "--remote-debugging-port=0", "about:blank",
         ]  # fmt: skip
         # --no-sandbox: tests run as root, where Chromium's sandbox refuses to start.
-        process = subprocess.Popen(
-            argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
-        )
-        try:
-            port = _devtools_port(Path(profile), process, timeout_s)
+        with running(
+            argv, lambda: _devtools_port(Path(profile)) is not None, what="chromium",
+            timeout_s=timeout_s, grace_s=10, group=True,  # its group: renderers and GPU too
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        ):  # fmt: skip
+            port = _devtools_port(Path(profile))
             targets = httpx.get(f"http://127.0.0.1:{port}/json/list", timeout=10).json()
             url = next(t["webSocketDebuggerUrl"] for t in targets if t["type"] == "page")
             with connect(url, max_size=None, open_timeout=timeout_s) as socket:
@@ -126,11 +123,3 @@ def chromium_page(timeout_s: float = 60.0) -> Iterator[Page]:
                 for domain in ("Page", "Runtime", "Log"):
                     page.send(f"{domain}.enable")
                 yield page
-        finally:
-            if process.poll() is None:
-                os.killpg(process.pid, signal.SIGTERM)  # its own group: renderers and GPU too
-                try:
-                    process.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    os.killpg(process.pid, signal.SIGKILL)
-                    process.wait()

@@ -1,24 +1,20 @@
-"""A real ``curve serve`` process on a free loopback port, for tests that need real HTTP."""
+"""A real ``curve serve`` process on a free loopback port, for tests that need real HTTP.
+
+Started, polled and stopped with :mod:`curve_client.processes`, the lifecycle the benchmarks use.
+"""
 
 from __future__ import annotations
 
-import os
 import signal
-import socket
 import subprocess
-import sys
-import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-import httpx
+from curve_client.processes import child_env, free_port, http_ok, serve_command, stop
+from curve_client.processes import wait_ready as wait_until_ready
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+__all__ = ["free_port", "live_server", "start_server", "stop", "wait_ready"]
 
 
 def start_server(
@@ -28,37 +24,17 @@ def start_server(
     preexec_fn: Callable[[], None] | None = None,
     **env: str,
 ) -> subprocess.Popen[bytes]:
-    environ = {k: v for k, v in os.environ.items() if not k.startswith("CURVE_")}
+    """``curve serve`` on ``checkpoint``, its output on one pipe; ``env`` sets ``CURVE_*``."""
     # No load balancer routes to a test's server: no lame duck, unless the test sets one.
-    environ.update(CURVE_CHECKPOINT=str(checkpoint), CURVE_LOG_LEVEL="warning")
+    environ = child_env(CURVE_CHECKPOINT=str(checkpoint), CURVE_LOG_LEVEL="warning")
     environ.update({"CURVE_SHUTDOWN_LAME_DUCK_S": "0", **env})
     return subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "curve_core.cli",
-            "serve",
-            "--host",
-            "127.0.0.1",
-            "--port",
-            str(port),
-        ],
+        serve_command(port),
         env=environ,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         preexec_fn=preexec_fn,
     )
-
-
-def stop(process: subprocess.Popen[bytes]) -> int:
-    if process.poll() is None:
-        os.kill(process.pid, signal.SIGTERM)
-        try:
-            return process.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            os.kill(process.pid, signal.SIGKILL)
-            process.wait()
-    return process.returncode
 
 
 def wait_ready(process: subprocess.Popen[bytes], url: str, timeout_s: float = 180) -> None:
@@ -67,16 +43,15 @@ def wait_ready(process: subprocess.Popen[bytes], url: str, timeout_s: float = 18
     180 s: importing torch and loading a checkpoint take seconds on a quiet machine, and over a
     minute on two cores busy with training runs.
     """
-    deadline = time.monotonic() + timeout_s
-    while True:
-        assert process.poll() is None, process.stdout.read().decode()  # type: ignore[union-attr]
-        try:
-            if httpx.get(f"{url}/health/ready", timeout=1).status_code == 200:
-                return
-        except httpx.TransportError:
-            pass
-        assert time.monotonic() < deadline, "server did not become ready"
-        time.sleep(0.1)
+
+    def output() -> str:  # the pipe is read only once the server has exited (it would block)
+        if process.poll() is None or process.stdout is None:
+            return "(still running)"
+        return process.stdout.read().decode(errors="replace")
+
+    wait_until_ready(
+        process, http_ok(f"{url}/health/ready"), what="curve serve", timeout_s=timeout_s, log=output
+    )
 
 
 @contextmanager

@@ -1,5 +1,6 @@
 """A real Prometheus for tests: Debian's ``prometheus`` (installed by the set-up if missing), on
-loopback on a free port, with its data in a temporary folder, stopped by PID.
+loopback on a free port, with its data in a temporary folder, stopped by PID
+(:mod:`curve_client.processes`).
 
 Its configuration is the project's (deploy/prometheus/prometheus.yml): the same scrape job,
 metrics path and settings, with the replicas it discovers by DNS in the compose stack replaced by
@@ -10,19 +11,17 @@ from __future__ import annotations
 
 import math
 import subprocess
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import httpx
-import pytest
 import yaml
 
+from curve_client.processes import free_port, http_ok, running
 from tests.debian import ensure_tool
 from tests.deploy.stack import JOB, PROMETHEUS_CONF, load_yaml
-from tests.live_server import free_port
 
 
 def scrape_config(targets: list[str], interval: str = "1s") -> dict[str, Any]:
@@ -43,42 +42,19 @@ def prometheus(config: dict[str, Any], workdir: Path) -> Iterator[str]:
     workdir.mkdir(parents=True, exist_ok=True)
     (workdir / "prometheus.yml").write_text(yaml.safe_dump(config))
     port = free_port()
-    log = (workdir / "prometheus.log").open("wb")
-    process = subprocess.Popen(
-        [
-            binary,
-            f"--config.file={workdir / 'prometheus.yml'}",
-            f"--storage.tsdb.path={workdir / 'data'}",
-            f"--web.listen-address=127.0.0.1:{port}",
-            "--log.level=warn",
-        ],
-        stdout=log,
-        stderr=subprocess.STDOUT,
-    )
     url = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 30
-        while True:
-            if process.poll() is not None:
-                pytest.fail(f"prometheus exited with {process.returncode}: {_tail(workdir)}")
-            try:
-                if httpx.get(f"{url}/-/ready", timeout=1).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if time.monotonic() > deadline:
-                pytest.fail(f"prometheus did not become ready: {_tail(workdir)}")
-            time.sleep(0.1)
+    command = [
+        binary,
+        f"--config.file={workdir / 'prometheus.yml'}",
+        f"--storage.tsdb.path={workdir / 'data'}",
+        f"--web.listen-address=127.0.0.1:{port}",
+        "--log.level=warn",
+    ]
+    with (workdir / "prometheus.log").open("wb") as log, running(
+        command, http_ok(f"{url}/-/ready"), what="prometheus", timeout_s=30,
+        log=lambda: _tail(workdir), stdout=log, stderr=subprocess.STDOUT,
+    ):  # fmt: skip
         yield url
-    finally:
-        if process.poll() is None:
-            process.terminate()  # by its PID: only the process this helper started
-            try:
-                process.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
-        log.close()
 
 
 def _tail(workdir: Path) -> str:

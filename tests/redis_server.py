@@ -12,14 +12,12 @@ from __future__ import annotations
 
 import signal
 import subprocess
-import time
 from pathlib import Path
 
-import pytest
 import redis
 
+from curve_client import processes
 from tests.debian import ensure_tool
-from tests.live_server import free_port
 
 
 def ensure_redis_server() -> str:
@@ -36,7 +34,7 @@ class RedisServer:
     """
 
     def __init__(self, binary: str, *, aof_dir: Path | None = None) -> None:
-        self.binary, self.port, self.aof_dir = binary, free_port(), aof_dir
+        self.binary, self.port, self.aof_dir = binary, processes.free_port(), aof_dir
         self.url = f"redis://127.0.0.1:{self.port}/0"
         self.process: subprocess.Popen[bytes] | None = None
 
@@ -54,26 +52,25 @@ class RedisServer:
             stderr=subprocess.DEVNULL,
         )  # fmt: skip
         client = redis.Redis.from_url(self.url)
-        for _ in range(100):
-            try:
-                client.ping()
-                return
-            except redis.ConnectionError:
-                if self.process.poll() is not None:
-                    pytest.fail(f"redis-server exited with {self.process.returncode} at start")
-                time.sleep(0.05)
-        pytest.fail(f"redis-server did not answer on port {self.port}")
+        try:
+            processes.wait_ready(
+                self.process, lambda: _pings(client), what="redis-server", timeout_s=5, every_s=0.05
+            )
+        finally:
+            client.close()
 
     def stop(self, sig: signal.Signals = signal.SIGTERM) -> None:
         """Stop it by its PID (only the process this object started); ``SIGKILL``: a crash."""
-        if self.process is not None and self.process.poll() is None:
-            self.process.send_signal(sig)
-            try:
-                self.process.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
+        if self.process is not None:
+            processes.stop(self.process, sig, grace_s=10)
         self.process = None
 
     def admin(self) -> redis.Redis:
         return redis.Redis.from_url(self.url)
+
+
+def _pings(client: redis.Redis) -> bool:
+    try:
+        return bool(client.ping())
+    except redis.ConnectionError:
+        return False

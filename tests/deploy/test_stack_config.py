@@ -29,7 +29,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, ClassVar
@@ -38,6 +37,7 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
+from curve_client.processes import free_port, http_ok, running
 from service.main import create_app
 from service.settings import Settings
 from tests.debian import ensure_tool
@@ -58,7 +58,6 @@ from tests.deploy.stack import (
     selectors,
     with_interval,
 )
-from tests.live_server import free_port
 from tests.service.helpers import frame_json, random_sequence
 
 SERVICES = {"api", "redis", "nginx", "prometheus", "grafana"}
@@ -319,34 +318,19 @@ def test_nginx_config_proxies_to_a_replica(tmp_path: Path, backend: tuple[int, l
     conf = conf.replace("access_log /dev/stdout", f"access_log {tmp_path / 'access.log'}")
     (tmp_path / "nginx.conf").write_text(conf)
     command = [nginx, "-c", str(tmp_path / "nginx.conf"), "-p", str(tmp_path)]
-    process = subprocess.Popen(
+    url = f"http://127.0.0.1:{port}"
+    with (tmp_path / "stderr.log").open("wb") as stderr, running(
         [*command, "-e", str(tmp_path / "err.log"), "-g", "daemon off;"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
-    try:
-        url = f"http://127.0.0.1:{port}"
-        deadline = time.monotonic() + 10
-        while True:
-            assert process.poll() is None, process.stderr.read().decode()  # type: ignore[union-attr]
-            try:
-                health = httpx.get(f"{url}/nginx/health", timeout=1)
-                break
-            except httpx.TransportError:
-                assert time.monotonic() < deadline, "nginx did not start"
-                time.sleep(0.05)
-        assert health.status_code == 200 and seen == []
+        http_ok(f"{url}/nginx/health"), what="nginx", timeout_s=10, every_s=0.05,
+        sig=signal.SIGQUIT,  # graceful stop of this master (and its workers)
+        grace_s=10, log=(tmp_path / "stderr.log").read_text,
+        stdout=subprocess.DEVNULL, stderr=stderr,
+    ):  # fmt: skip
+        assert seen == []
         ready = httpx.get(f"{url}/health/ready?x=1", timeout=5)
         assert ready.status_code == 200 and ready.json() == {"path": "/health/ready?x=1"}
         assert httpx.get(f"{url}/metrics", timeout=5).status_code == 404
         assert seen == ["/health/ready?x=1"]  # /metrics never reached the replica
-    finally:
-        process.send_signal(signal.SIGQUIT)  # graceful stop of this master (and its workers)
-        try:
-            process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
 
 
 # --- Prometheus -----------------------------------------------------------------------------------

@@ -33,7 +33,9 @@ from typing import Any
 import httpx
 import pytest
 
-from tests.live_server import free_port, start_server, stop
+from curve_client import processes
+from curve_client.processes import free_port, http_ok, stop
+from tests.live_server import start_server
 from tests.redis_server import RedisServer, ensure_redis_server
 from tests.service.helpers import WINDOW, frame_json, random_sequence
 
@@ -66,17 +68,16 @@ def _drain(process: subprocess.Popen[bytes], into: list[str]) -> None:
         into.append(line.decode(errors="replace"))
 
 
-def wait_ready(url: str, process: subprocess.Popen[bytes], within_s: float = 30.0) -> None:
-    deadline = time.monotonic() + within_s
-    while True:
-        assert process.poll() is None, "the server exited"
-        try:
-            if httpx.get(f"{url}/health/ready", timeout=2).status_code == 200:
-                return
-        except httpx.TransportError:
-            pass
-        assert time.monotonic() < deadline, f"not ready within {within_s} s"
-        time.sleep(0.05)
+def wait_ready(stack: Stack, within_s: float = 30.0) -> None:
+    """Until the server answers ready (:mod:`curve_client.processes`); its log if it exits."""
+    processes.wait_ready(
+        stack.process,
+        http_ok(f"{stack.url}/health/ready", timeout_s=2),
+        what="curve serve",
+        timeout_s=within_s,
+        every_s=0.05,
+        log=lambda: "".join(stack.log[-50:]),
+    )
 
 
 @pytest.fixture
@@ -89,7 +90,7 @@ def stack(checkpoint_path: Path, tmp_path: Path) -> Iterator[Stack]:
     reader = threading.Thread(target=_drain, args=(process, running.log), daemon=True)
     reader.start()
     try:
-        wait_ready(running.url, process)
+        wait_ready(running)
         yield running
     finally:
         # uvicorn shuts down gracefully, then re-raises the signal it caught.
@@ -149,7 +150,7 @@ def test_redis_down_is_503_on_sessions_while_predict_works_then_it_recovers(
         assert predict(client).status_code == 200
 
         stack.redis.start()  # same port, same append-only file; the service is left alone
-        wait_ready(stack.url, stack.process, within_s=10)
+        wait_ready(stack, within_s=10)
         session = client.get("/v1/sessions/s")
         assert session.status_code == 200 and session.json()["last_frame_index"] == 2
         assert client.post("/v1/sessions/s/frames", json=frame(3)).status_code == 200
@@ -179,7 +180,7 @@ def test_a_frozen_redis_is_503_within_the_socket_timeout_then_it_recovers(
             assert time.monotonic() - started < 8  # two socket timeouts, then predict
         finally:
             stack.redis.process.send_signal(signal.SIGCONT)
-        wait_ready(stack.url, stack.process, within_s=10)
+        wait_ready(stack, within_s=10)
         assert client.post("/v1/sessions/s/frames", json=frame(1)).status_code == 200
         assert client.get("/v1/sessions/s").json()["last_frame_index"] == 1
 
