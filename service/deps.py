@@ -29,13 +29,13 @@ SESSION_ID_PATTERN = r"^[A-Za-z0-9._:-]{1,128}$"
 BodyT = TypeVar("BodyT", bound=Schema)
 
 
-async def get_settings(request: Request) -> Settings:
-    """The app's settings (``create_app``'s argument, else the environment's); tests may
-    override this dependency."""
+async def app_settings(request: Request) -> Settings:
+    """The app's settings: ``create_app``'s argument, else the environment's, read once by
+    :func:`service.settings.get_settings` (tests may override this dependency)."""
     return request.app.state.settings
 
 
-SettingsDep = Annotated[Settings, Depends(get_settings)]
+SettingsDep = Annotated[Settings, Depends(app_settings)]
 
 
 RequestTimeout = Annotated[

@@ -41,14 +41,12 @@ class Engine:
     def __init__(self, checkpoint: Checkpoint, settings: Settings, metrics: ServiceMetrics) -> None:
         self.runner = ModelRunner(checkpoint)
         self.checkpoint, self.config = checkpoint, checkpoint.config
-        self.limits = FrameLimits(settings.bbox_tolerance, self.config.anchors)
+        self.limits = FrameLimits.from_settings(settings, self.config.anchors)
         drift = DriftMonitor.from_checkpoint(self.runner.reference, metrics, settings)
         self.monitor = PredictionMonitor(metrics, drift)
-        worker_limits = WorkerLimits(
-            **{name: getattr(settings, name) for name in WorkerLimits.__dataclass_fields__}
-        )
         warmup = ([frame_features(Frame(1280, 720), self.config.anchors)], np.zeros((0, 0)))
-        self.worker = InferenceWorker(self.runner.compute, worker_limits, self.monitor, warmup)
+        limits = WorkerLimits.from_settings(settings)
+        self.worker = InferenceWorker(self.runner.compute, limits, self.monitor, warmup)
         metrics.model_info.info(
             {
                 "name": self.name,

@@ -13,7 +13,7 @@ import numpy as np
 
 from curve_core.features import Anchor
 from curve_core.graph import EDGE_DTYPE, NO_TRACK, category_names
-from curve_core.graph_stats import graph_stats as core_graph_stats
+from curve_core.graph_stats import graph_stats
 from service.records import GraphFrame
 from service.schemas.common import FrameGraph, GraphStats, WindowInfo
 
@@ -57,12 +57,12 @@ def frame_graph(frame: GraphFrame, anchors: Sequence[Anchor]) -> FrameGraph:
     )
 
 
-def graph_stats(frames: Sequence[GraphFrame]) -> GraphStats:
-    """The paper's graph metrics over frames, as :func:`curve_core.graph_stats.graph_stats`
-    defines them (the model card's tables use the same function)."""
+def window_stats(frames: Sequence[GraphFrame]) -> GraphStats:
+    """The paper's graph metrics over a window's frames: :func:`curve_core.graph_stats.graph_stats`
+    (the model card's tables use the same function) on their edge and node counts."""
     edges = np.array([len(f.edges) for f in frames], dtype=np.float64)
     nodes = np.array([len(f.nodes) for f in frames], dtype=np.float64)
-    return GraphStats(**core_graph_stats(edges, nodes))
+    return GraphStats(**graph_stats(edges, nodes))
 
 
 def window_info(frames: int, capacity: int) -> WindowInfo:

@@ -23,6 +23,7 @@ from curve_core.features import (
 )
 from curve_core.graph import node_block
 from service.errors import InvalidInput
+from service.settings import Settings
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,11 @@ class FrameLimits:
 
     bbox_tolerance: float
     anchors: Sequence[Anchor]
+
+    @classmethod
+    def from_settings(cls, settings: Settings, anchors: Sequence[Anchor]) -> FrameLimits:
+        """``CURVE_BBOX_TOLERANCE`` with the served checkpoint's anchors."""
+        return cls(settings.bbox_tolerance, anchors)
 
     @cached_property
     def anchor_rows(self) -> np.ndarray:

@@ -21,6 +21,7 @@ import torch
 from service.errors import NotReady, Overloaded
 from service.inference.monitor import PredictionMonitor
 from service.inference.runner import Job, JobResult
+from service.settings import Settings
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +45,17 @@ class WorkerLimits:
     batch_max_wait_ms: float = 0.0
     retry_after_s: int = 1
     torch_threads: int = 1
+
+    @classmethod
+    def from_settings(cls, settings: Settings) -> WorkerLimits:
+        """The queue, batch, retry and thread settings (``CURVE_QUEUE_MAX_SIZE`` ...)."""
+        return cls(
+            queue_max_size=settings.queue_max_size,
+            batch_max_size=settings.batch_max_size,
+            batch_max_wait_ms=settings.batch_max_wait_ms,
+            retry_after_s=settings.retry_after_s,
+            torch_threads=settings.torch_threads,
+        )
 
 
 @dataclass

@@ -6,7 +6,7 @@ from fastapi import APIRouter
 
 from service import use_cases
 from service.deps import DeadlineDep, EngineDep, WindowBody
-from service.graphs import frame_graph, graph_stats, window_info
+from service.graphs import frame_graph, window_info, window_stats
 from service.routers.responses import AUTH, BODY, json_body, problems
 from service.schemas.common import ModelRef
 from service.schemas.predict import PredictRequest, PredictResponse
@@ -31,6 +31,6 @@ async def predict(window: WindowBody, engine: EngineDep, deadline: DeadlineDep) 
         uncertain=result.uncertain,
         window=window_info(len(result.frames), engine.window),
         frames=[frame_graph(f, engine.config.anchors) for f in result.frames],
-        stats=graph_stats(result.frames),
+        stats=window_stats(result.frames),
         model=ModelRef(name=engine.name, version=engine.version),
     )

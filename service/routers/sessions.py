@@ -9,7 +9,7 @@ from fastapi import APIRouter, Query, Response, status
 from service import use_cases
 from service.deps import EngineDep, FrameBody, FrameContextDep, SessionId, StoreDep
 from service.errors import SessionNotFound
-from service.graphs import frame_graph, graph_stats, window_info
+from service.graphs import frame_graph, window_info, window_stats
 from service.routers.responses import AUTH, BODY, json_body, problems
 from service.schemas.common import FrameIn, ModelRef
 from service.schemas.sessions import FrameResponse, SessionGraph, SessionInfo
@@ -89,7 +89,7 @@ async def get_graph(session_id: SessionId, engine: EngineDep, store: StoreDep) -
         session_id=session_id,
         window=window_info(len(state.frames), engine.window),
         frames=[frame_graph(f, engine.config.anchors) for f in state.frames],
-        stats=graph_stats(state.frames),
+        stats=window_stats(state.frames),
     )
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -9,13 +10,15 @@ import pytest
 
 from curve_core.batching import pad_features
 from curve_core.checkpoint import load_checkpoint
-from curve_core.features import Detection, Frame, FrameBoxes
+from curve_core.features import Detection, Frame, FrameBoxes, default_anchors
 from curve_core.frame_json import frame_to_json
 from curve_core.graph import EDGE_DTYPE, NO_TRACK, edge_blocks
 from service.errors import InvalidInput
 from service.inference.inputs import FrameLimits
 from service.inference.runner import ModelRunner
+from service.inference.worker import WorkerLimits
 from service.schemas.common import FrameIn
+from service.settings import Settings
 from tests.service.helpers import WINDOW, model_outputs, random_sequence
 
 
@@ -113,3 +116,13 @@ def test_a_frame_prepared_from_the_body_equals_one_prepared_from_the_cores_frame
             np.testing.assert_array_equal(columns.features, objects.features)
             assert columns.nodes.tobytes() == objects.nodes.tobytes()
             assert (columns.frame_index, columns.timestamp) == (frame.frame_index, frame.timestamp)
+
+
+def test_the_worker_and_frame_limits_take_the_settings_of_their_names() -> None:
+    changed = {"queue_max_size": 3, "batch_max_size": 2, "batch_max_wait_ms": 4.5,
+               "retry_after_s": 7, "torch_threads": 2}  # fmt: skip
+    assert set(changed) == {f.name for f in dataclasses.fields(WorkerLimits)}  # every knob
+    settings = Settings(**changed, bbox_tolerance=0.05)
+    assert WorkerLimits.from_settings(settings) == WorkerLimits(**changed) != WorkerLimits()
+    anchors = default_anchors()
+    assert FrameLimits.from_settings(settings, anchors) == FrameLimits(0.05, anchors)
