@@ -114,6 +114,12 @@ class Settings(BaseSettings):
     torch_threads: int = Field(
         1, ge=1, description="torch intra-op threads of the one inference thread"
     )
+    eager_model: bool = Field(
+        False,
+        description="run the eager reference model instead of its inference path (fused "
+        "modules, TorchScript-frozen, equal to eager within 1e-5; `curve_core/model/compiled.py`); "
+        "a checkpoint without one runs eager anyway, with the reason logged",
+    )
     queue_max_size: int = Field(64, ge=1, description="inference jobs that may wait; beyond: 503")
     request_timeout_s: float = Field(
         10.0,

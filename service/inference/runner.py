@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -12,7 +13,10 @@ import torch
 from curve_core.batching import pad_features
 from curve_core.checkpoint import Checkpoint
 from curve_core.graph import edge_blocks
+from curve_core.model.compiled import InferencePath
 from curve_core.uncertain import UncertainRule
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -34,13 +38,21 @@ Job = tuple[Sequence[np.ndarray], np.ndarray]
 class ModelRunner:
     """A loaded checkpoint in eval mode, and what the service needs to know of it.
 
+    The model runs on its inference path (``curve_core.model.compiled``: the fused modules,
+    scripted and frozen, tested equal to the eager model within 1e-5), or on the eager
+    reference where the checkpoint has none (logged) or ``eager`` asks for it.
+
     Args:
         checkpoint (Checkpoint): loaded and verified by ``load_checkpoint``.
+        eager (bool, optional): run the eager reference model (``CURVE_EAGER_MODEL``)
+            (default: ``False``).
     """
 
-    def __init__(self, checkpoint: Checkpoint) -> None:
+    def __init__(self, checkpoint: Checkpoint, eager: bool = False) -> None:
         self.checkpoint = checkpoint
         self.model = checkpoint.model.eval()
+        self.path = InferencePath(self.model, "eager" if eager else "torchscript")
+        log.info("model %s runs on the %s path", checkpoint.name, self.path.backend)
         self.config = checkpoint.config
         self.reference: dict[str, Any] | None = checkpoint.meta.get("reference")
         self.uncertain_rule = UncertainRule.from_reference(self.reference)
@@ -61,7 +73,7 @@ class ModelRunner:
         """
         flat = [f for features, _ in jobs for f in features]
         x, node_mask = pad_features(flat)  # (F, N, 15), (F, N)
-        encoding = self.model.encode_frames(x, node_mask)
+        encoding = self.path.encode_frames(x, node_mask)
         embeddings = encoding.embedding.float().numpy()  # (F, D)
         edges = edge_blocks(encoding)
         windows, spans, start = [], [], 0
@@ -76,7 +88,7 @@ class ModelRunner:
         frame_mask = np.zeros((len(jobs), t), dtype=bool)  # (B, T), left-aligned
         for b, w in enumerate(windows):
             batch[b, : len(w)], frame_mask[b, : len(w)] = w, True
-        pred = self.model.temporal(torch.from_numpy(batch), torch.from_numpy(frame_mask))
+        pred = self.path.temporal(torch.from_numpy(batch), torch.from_numpy(frame_mask))
         shifts = [None] * len(jobs) if pred.shift is None else pred.shift.tolist()
         rule = self.uncertain_rule
         return [

@@ -1,0 +1,61 @@
+"""The runner serves the inference path, equal to eager; CURVE_EAGER_MODEL forces eager."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from curve_core.checkpoint import load_checkpoint
+from curve_core.features import FrameBoxes
+from service.engine import Engine
+from service.inference.inputs import FrameLimits
+from service.inference.runner import ModelRunner
+from service.metrics import ServiceMetrics
+from tests.service.helpers import WINDOW, random_sequence
+
+SHIPPED = Path(__file__).resolve().parents[3] / "weights" / "curve-v3"
+
+
+def jobs(runner: ModelRunner) -> list[tuple[list[np.ndarray], np.ndarray]]:
+    limits = FrameLimits(bbox_tolerance=0.02, anchors=runner.config.anchors)
+
+    def features(seed: int, n: int) -> list[np.ndarray]:
+        return [limits.prepare(FrameBoxes.from_frame(f)).features for f in random_sequence(seed, n)]
+
+    history = np.random.default_rng(0).normal(size=(WINDOW - 1, runner.model.embedding_dim))
+    return [
+        (features(1, 1), history.astype(np.float32)),
+        (features(2, 3), np.zeros((0, 0))),
+        (features(3, 1), np.zeros((0, 0))),
+    ]
+
+
+@pytest.mark.parametrize("path", [SHIPPED, None], ids=["curve-v3", "small"])
+def test_the_runner_picks_the_inference_path_and_equals_eager(
+    path: Path | None, checkpoint_path: Path
+) -> None:
+    checkpoint = load_checkpoint(path or checkpoint_path)
+    fast, eager = ModelRunner(checkpoint), ModelRunner(checkpoint, eager=True)
+    assert fast.path.backend == "torchscript" and eager.path.backend == "eager"
+    work = jobs(fast)
+    for got, want in zip(fast.compute(work), eager.compute(work), strict=True):
+        assert got.probability == pytest.approx(want.probability, abs=1e-5)
+        assert got.uncertainty == pytest.approx(want.uncertainty, abs=1e-5)
+        if want.shift_score is not None:
+            assert got.shift_score == pytest.approx(want.shift_score, rel=1e-5, abs=1e-5)
+        assert got.uncertain == want.uncertain
+        np.testing.assert_allclose(got.embeddings, want.embeddings, atol=1e-5)
+        for a, b in zip(got.edges, want.edges, strict=True):
+            for name in ("source", "target", "type"):
+                np.testing.assert_array_equal(a[name], b[name])
+            for name in ("score", "sigma", "weight"):
+                np.testing.assert_allclose(a[name], b[name], atol=1e-5)
+
+
+def test_the_eager_model_setting_reaches_the_runner(make_settings) -> None:
+    metrics = ServiceMetrics()
+    assert Engine.load(make_settings(), metrics).runner.path.backend == "torchscript"
+    forced = Engine.load(make_settings(eager_model=True), ServiceMetrics())
+    assert forced.runner.path.backend == "eager"
