@@ -2,7 +2,7 @@
 the dashboard's PromQL selectors and the series a service exports.
 
 Shared by the stack validation (tests/deploy/test_stack_config.py) and the real Prometheus run
-(tests/service/test_prometheus.py).
+(tests/service/metrics/test_prometheus.py).
 """
 
 from __future__ import annotations

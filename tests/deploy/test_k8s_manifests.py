@@ -190,7 +190,7 @@ def test_probes_are_routes_of_the_app_and_need_no_key(
     container: dict[str, Any], settings: Settings
 ) -> None:
     app = create_app(settings)
-    # The routes as included (routers are kept nested: tests/service/test_frame_path.py).
+    # The routes as included (routers are kept nested: tests/service/http/test_frame_path.py).
     routes = {route.path for route in iter_route_contexts(app.routes) if "GET" in route.methods}
     policy = AccessPolicy.from_settings(settings)
     assert policy.tenants.enabled  # the example Secret turns keys on, as production would

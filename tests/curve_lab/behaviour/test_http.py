@@ -17,7 +17,7 @@ from curve_lab.behaviour.scorer import ModelScorer
 from curve_lab.behaviour.suite import scene_rng
 from service.main import create_app
 from service.settings import Settings
-from tests.curve_lab.behaviour.test_ship_gate import SHIPPED_CHECKPOINT
+from tests.curve_lab.behaviour.helpers import SHIPPED_CHECKPOINT
 
 
 def test_served_probabilities_are_the_suites(monkeypatch: pytest.MonkeyPatch) -> None:

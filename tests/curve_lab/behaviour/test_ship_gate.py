@@ -11,17 +11,13 @@ relaxed here.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
 from curve_core.checkpoint import load_checkpoint
 from curve_lab.behaviour.scorer import ModelScorer
 from curve_lab.behaviour.suite import FAST, run_suite
 from curve_lab.bench.behaviour import table
-from service.settings import Settings
-
-SHIPPED_CHECKPOINT = Path(Settings.model_fields["checkpoint"].default)
+from tests.curve_lab.behaviour.helpers import SHIPPED_CHECKPOINT
 
 # curve-v3 (weights/README.md, "Behavioural suite"): the rows it fails, as measured at shipping.
 KNOWN_FAILURES: dict[str, frozenset[tuple[str, str]]] = {

@@ -30,7 +30,7 @@ from service.schemas.common import FrameIn
 from service.store.base import SessionState, TenantStore
 from tests.service.helpers import frame_json, random_sequence
 
-DOC = Path(__file__).resolve().parents[2] / "docs" / "architecture.md"
+DOC = Path(__file__).resolve().parents[3] / "docs" / "architecture.md"
 
 MIDDLEWARE = [
     "ConcurrencyLimitMiddleware",

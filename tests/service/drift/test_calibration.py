@@ -29,7 +29,7 @@ from service.drift import DriftMonitor
 from service.metrics import ServiceMetrics
 from service.settings import Settings
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 CHECKPOINT = Path(os.environ.get("DRIFT_TEST_CHECKPOINT", ROOT / "weights" / "curve-v1"))
 SEEDS = range(20)  # independent in-distribution replays
 SESSIONS = 50  # per seed: 500 predictions at T = 10, one full drift window

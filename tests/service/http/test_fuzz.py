@@ -24,7 +24,7 @@ from schemathesis.specs.openapi.checks import (
 
 from tests.live_server import live_server
 
-OPENAPI = Path(__file__).resolve().parents[2] / "openapi.yaml"
+OPENAPI = Path(__file__).resolve().parents[3] / "openapi.yaml"
 CHECKS = [
     not_a_server_error,
     status_code_conformance,
