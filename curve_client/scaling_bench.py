@@ -56,10 +56,12 @@ START, END = "<!-- scale:start -->", "<!-- scale:end -->"
 CHECKPOINT = ROOT / "weights" / "curve-v2"
 # Where Debian puts daemons, in case PATH lacks them.
 SEARCH_PATH = os.pathsep.join([os.environ.get("PATH", ""), "/usr/sbin", "/sbin"])
-# The commands that are one round trip each from the service: its store runs every operation
-# as one script (service/store/redis.py). Its only other commands are ZCARD at a /metrics
-# scrape, PING at a readiness probe and HELLO on a new connection, none per frame.
-SCRIPT_COMMANDS = ("evalsha", "eval", "evalsha_ro", "eval_ro", "script|load")
+# The commands that are one round trip each from the service (service/store/redis.py): the
+# read of a session (HGETALL), a script (the append, a new session's admission) and a delete
+# (UNLINK, pipelined with its index entry's ZREM). None of them runs inside a script, so each
+# count is the client's. Its other commands (SCAN at a /metrics scrape, PING at a readiness
+# probe, HELLO on a new connection, a ZADD every half TTL of a session) are not per frame.
+ROUND_TRIP_COMMANDS = ("hgetall", "evalsha", "eval", "unlink")
 # Commands this benchmark itself sends between two snapshots (not the service's work).
 OWN_COMMANDS = ("info",)
 GIB = 2**30
@@ -163,7 +165,7 @@ def redis_snapshot(client: redis.Redis) -> dict[str, Any]:
 
 def redis_per_frame(before: dict[str, Any], after: dict[str, Any], frames: int) -> dict[str, Any]:
     """What Redis did per answered frame between two :func:`redis_snapshot` (scripts' inner
-    commands count as commands, each script call as one round trip)."""
+    commands count as commands, each of :data:`ROUND_TRIP_COMMANDS` as one round trip)."""
     names = set(before["calls"]) | set(after["calls"])
     calls = {n: after["calls"].get(n, 0) - before["calls"].get(n, 0) for n in names}
     calls = {n: c for n, c in calls.items() if c > 0 and n not in OWN_COMMANDS}
@@ -173,7 +175,7 @@ def redis_per_frame(before: dict[str, Any], after: dict[str, Any], frames: int) 
         "main_thread_cpu_ms": round(
             (after["main_thread_cpu_s"] - before["main_thread_cpu_s"]) * 1e3 * per, 4
         ),
-        "round_trips": round(sum(calls.get(n, 0) for n in SCRIPT_COMMANDS) * per, 3),
+        "round_trips": round(sum(calls.get(n, 0) for n in ROUND_TRIP_COMMANDS) * per, 3),
         "commands": round(sum(calls.values()) * per, 3),
         "net_in_bytes": round((after["net_in"] - before["net_in"]) * per, 1),
         "net_out_bytes": round((after["net_out"] - before["net_out"]) * per, 1),
@@ -183,8 +185,9 @@ def redis_per_frame(before: dict[str, Any], after: dict[str, Any], frames: int) 
 
 
 def expected_round_trips(frames: int) -> float:
-    """Script calls per frame of a closed-loop run of ``frames`` frames a session: the get and the
-    append of every frame, the reserve of each session's first frame and the delete at its end."""
+    """Round trips per frame of a closed-loop run of ``frames`` frames a session: the get and the
+    append of every frame, the admission of each session's first frame and the delete at its
+    end."""
     return 2 + 2 / frames
 
 
@@ -298,39 +301,35 @@ async def _post_windows(
     return statuses
 
 
+def _mean(values: list[int]) -> int:
+    return round(float(np.mean(values))) if values else 0
+
+
 def session_memory(
     client: redis.Redis, redis_url: str, sessions: int, detections: int, samples: int = 20
 ) -> dict[str, Any]:
-    """Redis's memory of ``sessions`` sessions with full windows, posted through the service."""
+    """Redis's memory of ``sessions`` sessions with full windows, posted through the service.
+
+    A session is one hash, ``curve:<sha256>:v<layout>:{<tenant>/<session>}`` (its frames a ring
+    of ``r<i>`` records and ``e<i>`` embeddings); its tenant's index is ``...:t:{<tenant>}``."""
     document = read_checkpoint_json(CHECKPOINT)
-    window, tag = int(document["config"]["window"]), f"curve:{{{document['sha256']}}}:"
+    window, namespace = int(document["config"]["window"]), f"curve:{document['sha256']}:"
     client.flushall()
-    env = {
-        "CURVE_SESSION_STORE": redis_url,
-        "CURVE_SESSION_TTL_S": "86400",
-        "CURVE_MAX_SESSIONS": str(max(sessions, 10_000)),
-        "CURVE_MAX_SESSION_BYTES": "0",
-    }
+    env = {"CURVE_SESSION_STORE": redis_url, "CURVE_SESSION_TTL_S": "86400"}
     with server("service", **env) as (url, _):
         asyncio.run(_post_windows(url, 1, window, detections, "warm"))  # scripts loaded
         httpx.delete(f"{url}/v1/sessions/warm-0", timeout=10).raise_for_status()
         before = int(client.info("memory")["used_memory"])
         statuses = asyncio.run(_post_windows(url, sessions, window, detections, "mem"))
         after = int(client.info("memory")["used_memory"])
-    keys = [k.decode() for k in client.scan_iter(match=f"{tag}*f:*", count=1000)]
-    # The store's prefix: the checkpoint's hash tag, then its record format (service.store.redis).
-    prefix = keys[0].split("f:", 1)[0] if keys else tag
+    keys = [k.decode() for k in client.scan_iter(match=f"{namespace}*{{*/mem-*", count=1000)]
     sampled = keys[:samples]
-    lengths = [client.llen(k) for k in sampled]
-    frames_b = [client.memory_usage(k, samples=0) or 0 for k in sampled]
-    meta_b = [
-        client.memory_usage(prefix + "m:" + k.split(":f:", 1)[1], samples=0) or 0 for k in sampled
-    ]
-    record_b = [len(client.lindex(k, 0) or b"") for k in sampled]
-    shared = {
-        name: client.memory_usage(prefix + name, samples=0) or 0
-        for name in ("lru", "res", "ten", "bytes", "total")
-    }
+    session_b = [client.memory_usage(k, samples=0) or 0 for k in sampled]
+    kept = [int(client.hget(k, "n") or 0) for k in sampled]
+    record_b = [len(client.hget(k, "r0") or b"") for k in sampled]
+    embedding_b = [len(client.hget(k, "e0") or b"") for k in sampled]
+    indexes = [k.decode() for k in client.scan_iter(match=f"{namespace}*t:{{*", count=1000)]
+    index_b = sum(client.memory_usage(k, samples=0) or 0 for k in indexes)
     stored = len(keys)
     return {
         "sessions": sessions,
@@ -340,12 +339,11 @@ def session_memory(
         "statuses": dict(statuses),
         "used_memory_growth_mb": round((after - before) / 2**20, 2),
         "bytes_per_session": round((after - before) / sessions),
-        "frames_key_bytes": round(float(np.mean(frames_b))) if frames_b else 0,
-        "meta_key_bytes": round(float(np.mean(meta_b))) if meta_b else 0,
-        "record_bytes": round(float(np.mean(record_b))) if record_b else 0,
-        "list_length": min(lengths) if lengths else 0,
-        "shared_bytes_per_session": round(sum(shared.values()) / max(stored, 1)),
-        "shared_bytes": shared,
+        "session_key_bytes": _mean(session_b),
+        "record_bytes": _mean(record_b),
+        "embedding_bytes": _mean(embedding_b),
+        "ring_frames": min(min(kept), window) if kept else 0,
+        "index_bytes_per_session": round(index_b / max(stored, 1)),
     }
 
 
@@ -472,8 +470,8 @@ def markdown(results: dict[str, Any], command: str) -> str:
         "client processes (`curve loadtest`), against `curve serve`. Server CPU is the user + "
         "system time of the `curve serve` process and its worker processes over the run; Redis "
         "CPU is `INFO cpu` (`used_cpu_user` + `used_cpu_sys`) over the run; both per answered "
-        "frame. A round trip is one script call (`EVALSHA`): the store sends every operation as "
-        "one.",
+        "frame. A round trip is one command the service sends: the read (`HGETALL`), a script "
+        "(`EVALSHA`: the append, a new session's admission) or a delete (`UNLINK`).",
         "",
         "| workers | session store | frames/s | server CPU ms/frame | Redis CPU ms/frame | "
         "Redis round trips/frame | p50 ms | p99 ms | errors |",
@@ -485,8 +483,8 @@ def markdown(results: dict[str, Any], command: str) -> str:
         f"over Redis vs in-process: {fps['redis'] / fps['memory']:.2f}x. Server and client "
         "share the 2 cores here, so two workers cannot double the rate.",
         f"- Redis per frame (row (b), no persistence): {ops['round_trips']} round trips "
-        f"(expected {expected:.2f}: the get and the append of every frame, plus a reserve and a "
-        f"delete per session of {load['frames']} frames; 2 in steady state, target <= 2), "
+        f"(expected {expected:.2f}: the get and the append of every frame, plus an admission "
+        f"and a delete per session of {load['frames']} frames; 2 in steady state, target <= 2), "
         f"{ops['commands']} commands executed ({mix}), {ops['net_in_bytes']:.0f} bytes in and "
         f"{ops['net_out_bytes']:.0f} bytes out (the get returns the whole window), "
         f"{ops['cpu_ms']} ms of Redis CPU.",
@@ -498,12 +496,10 @@ def markdown(results: dict[str, Any], command: str) -> str:
         f"frames of {mem['detections_per_frame']} detections, posted through `curve serve`; "
         f"{mem['stored']:,} stored, answers {_statuses(mem['statuses'])}): `used_memory` grew "
         f"{mem['used_memory_growth_mb']} MB, **{mem['bytes_per_session'] / 1024:.1f} KB a "
-        f"session**. `MEMORY USAGE` of one session: its frame list `f:` "
-        f"{mem['frames_key_bytes']:,} B ({mem['list_length']} records of about "
-        f"{mem['record_bytes']:,} B each, binary: service/store/codec.py), its hash `m:` "
-        f"{mem['meta_key_bytes']:,} B; the "
-        f"shared `lru`, `bytes`, `ten` and `total` {mem['shared_bytes_per_session']} B a "
-        "session.",
+        f"session**. `MEMORY USAGE` of one session's hash: {mem['session_key_bytes']:,} B (a "
+        f"ring of {mem['ring_frames']} frames, each a record of about {mem['record_bytes']:,} B, "
+        f"binary: service/store/codec.py, and a {mem['embedding_bytes']:,} B embedding); its "
+        f"tenant's index {mem['index_bytes_per_session']} B a session.",
         "",
         f"### Capacity model: {vehicles} vehicles at {rate} frames/s",
         "",
@@ -555,17 +551,12 @@ def markdown(results: dict[str, Any], command: str) -> str:
         + " decides). Lighter Redis work per frame (a get that returns less than the whole "
         "window, a smaller append script) moves that line; more service replicas do not.",
         "",
-        "What the key layout does to a Cluster today: every key is `curve:{<checkpoint sha256>}:"
-        "...`, one hash tag for the whole deployment, so Redis Cluster maps **every session's "
-        "keys and the shared structures to one slot, on one node**: a Cluster would hold the "
-        "data but not spread the load. The scripts also name their keys through `ARGV` (the "
-        "prefix) with `KEYS` empty, which Cluster cannot route. To spread: a hash tag per "
-        "session (`curve:{<sha>:<session>}:f` and `:m`, so one session's two keys stay in one "
-        "slot and its script touches one slot), the keys passed as `KEYS`, and the structures "
-        "every script touches today (`lru`, `res`, `ten`, `bytes`, `total`: the shared LRU, "
-        "reservations, tenant quota and byte budget) either sharded with the sessions (one set "
-        "per slot group, capacity and quota enforced per shard: `CURVE_MAX_SESSIONS` / shards) "
-        "or dropped (capacity left to `maxmemory` and the TTL, the quota counted elsewhere).",
+        "The key layout spreads over a Cluster: each session is one hash whose hash tag is "
+        "its tenant and session (`curve:<sha256>:v2.1:{<tenant>/<session>}`), each script "
+        "touches one key, passed in `KEYS`, and nothing is shared by all sessions (capacity is "
+        "each master's `maxmemory` with `volatile-lru`, the quota a per-tenant index in the "
+        'tenant\'s slot: docs/service.md, "Redis"). `tests/service/test_redis_cluster.py` runs '
+        "it on a six-node Cluster.",
         "",
         "Raw figures: `--json`. The machine is shared: compare rows of one run, not runs.",
         END,
@@ -628,7 +619,7 @@ def main(argv: list[str] | None = None) -> int:
             _print_row(name, results["rows"][name])
         _say(f"Redis memory of {memory_sessions} sessions with full windows")
         results["memory"] = session_memory(plain[1], plain[0], memory_sessions, load.detections)
-        _say(f"  {json.dumps({k: v for k, v in results['memory'].items() if k != 'shared_bytes'})}")
+        _say(f"  {json.dumps({k: v for k, v in results['memory'].items()})}")
     results["measured"] = asdict(measured(results))
     results["capacity"] = capacity(measured(results), Target())
     _say(f"capacity: {json.dumps({k: round(v, 3) for k, v in results['capacity'].items()})}")

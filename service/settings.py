@@ -32,8 +32,25 @@ class Settings(BaseSettings):
     )
     session_store: str = Field(
         "memory",
-        description="`memory` (in-process) or a `redis://host:port/db` URL: sessions in Redis, "
-        "shared by every process that names it (`service/store/redis.py`)",
+        description="`memory` (in-process), a `redis://host:port/db` URL (`rediss://`: TLS): "
+        "sessions in one Redis, or a `redis+cluster://host:port` URL (`rediss+cluster://`) naming "
+        "any node of a Redis Cluster: sessions spread over its masters by hash slot; shared by "
+        "every process that names it (`service/store/redis.py`)",
+    )
+    session_store_replicas: int = Field(
+        0,
+        ge=0,
+        description="with Redis: replicas that must confirm each frame (`WAIT`) before it is "
+        "acknowledged, so a failover loses no acknowledged frame; fewer within "
+        "`CURVE_SESSION_STORE_WAIT_MS`: 503 (a shard without a live replica refuses frames); "
+        "0: acknowledged once its master applied it",
+    )
+    session_store_wait_ms: int = Field(
+        500,
+        ge=1,
+        le=1900,
+        description="how long a frame waits for `CURVE_SESSION_STORE_REPLICAS` replicas (below "
+        "the store's 2 s socket timeout)",
     )
     workers: int = Field(
         1,
@@ -287,8 +304,12 @@ class Settings(BaseSettings):
     @field_validator("session_store")
     @classmethod
     def _store_url(cls, value: str) -> str:
-        if value != "memory" and not value.startswith(("redis://", "rediss://")):
-            raise ValueError("CURVE_SESSION_STORE must be 'memory' or a redis://host:port/db URL")
+        schemes = ("redis://", "rediss://", "redis+cluster://", "rediss+cluster://")
+        if value != "memory" and not value.startswith(schemes):
+            raise ValueError(
+                "CURVE_SESSION_STORE must be 'memory', a redis://host:port/db URL or a "
+                "redis+cluster://host:port URL (rediss:// and rediss+cluster:// for TLS)"
+            )
         return value
 
     @field_validator("workers")

@@ -13,10 +13,14 @@ import abc
 from collections.abc import Callable
 from contextlib import AbstractAsyncContextManager
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from service.records import GraphFrame
+
+if TYPE_CHECKING:
+    from service.settings import Settings
 
 
 @dataclass(frozen=True)
@@ -93,14 +97,59 @@ class SessionState:
 EvictionHook = Callable[[str], None]  # called with the reason: "ttl" or "capacity"
 
 
-def check_limits(
-    ttl_s: float, max_sessions: int, max_pending: int, max_sessions_per_tenant: int | None
-) -> None:
-    """The constructor checks every store shares (raises ``ValueError``)."""
-    if ttl_s <= 0 or max_sessions < 1 or max_pending < 1:
-        raise ValueError("ttl_s must be > 0, max_sessions and max_pending >= 1")
-    if max_sessions_per_tenant is not None and max_sessions_per_tenant < 1:
-        raise ValueError("max_sessions_per_tenant must be >= 1 (None: no quota)")
+@dataclass(frozen=True)
+class StoreLimits:
+    """The limits every store is built with: one value, made from the settings once
+    (:meth:`from_settings`) and handed whole to the store.
+
+    Args:
+        ttl_s (float): idle time after which a session expires (reason ``ttl``).
+        max_sessions (int): the in-process store's capacity (a Redis store leaves capacity to
+            Redis's ``maxmemory``: ``service/store/redis.py``).
+        min_idle_s (float): a session posted to more recently is never evicted for capacity
+            (default: 0.0).
+        max_pending (int): requests of one process that may wait for one session; beyond, 429
+            (default: 8).
+        max_bytes (int, optional): the in-process store's budget of its sessions'
+            ``SessionState.nbytes`` (default: None, no budget).
+        max_sessions_per_tenant (int, optional): sessions, stored or being created, one tenant
+            may hold; beyond, 429 ``tenant-quota`` (default: None, no quota).
+        retry_after_s (int): ``Retry-After`` of the 429/503 refusals (default: 1).
+        admission_s (float): how long a new session's first frame may take, its request's
+            deadline; a shared store's admission whose session is still absent after that
+            belongs to a request that died (default: 10.0).
+    """
+
+    ttl_s: float
+    max_sessions: int
+    min_idle_s: float = 0.0
+    max_pending: int = 8
+    max_bytes: int | None = None
+    max_sessions_per_tenant: int | None = None
+    retry_after_s: int = 1
+    admission_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.ttl_s <= 0 or self.max_sessions < 1 or self.max_pending < 1:
+            raise ValueError("ttl_s must be > 0, max_sessions and max_pending >= 1")
+        if self.max_sessions_per_tenant is not None and self.max_sessions_per_tenant < 1:
+            raise ValueError("max_sessions_per_tenant must be >= 1 (None: no quota)")
+        if self.admission_s <= 0:
+            raise ValueError("admission_s must be > 0")
+
+    @classmethod
+    def from_settings(cls, settings: Settings) -> StoreLimits:
+        """The ``CURVE_*`` settings' limits (0 in a settings' budget or quota: none)."""
+        return cls(
+            ttl_s=settings.session_ttl_s,
+            max_sessions=settings.max_sessions,
+            min_idle_s=settings.session_min_idle_s,
+            max_pending=settings.session_max_pending,
+            max_bytes=settings.max_session_bytes or None,
+            max_sessions_per_tenant=settings.tenant_max_sessions or None,
+            retry_after_s=settings.retry_after_s,
+            admission_s=settings.request_timeout_s,
+        )
 
 
 # A store key is ``<tenant>/<session_id>`` (:class:`TenantStore`); ``/`` is in neither alphabet.
@@ -122,10 +171,12 @@ class SessionStore(abc.ABC):
         - :meth:`get` never returns a session idle for longer than the TTL (it is evicted,
           reason ``ttl``).
         - :meth:`reserve` admits a session that does not exist yet and holds its slot until
-          :meth:`put` (or :meth:`release`), evicting the least recently used idle one (reason
-          ``capacity``) or raising :class:`service.errors.SessionCapacityExceeded`; it changes
-          nothing when the session exists. A session idle for less than ``min_idle_s``, or
-          whose lock is held, is never evicted, and the TTL spares a locked session.
+          :meth:`put` (or :meth:`release`); it changes nothing when the session exists. A store
+          that counts its capacity itself (the in-process one) evicts the least recently used
+          idle session (reason ``capacity``) or raises
+          :class:`service.errors.SessionCapacityExceeded`; a session idle for less than
+          ``min_idle_s``, or whose lock is held, is never evicted, and the TTL spares a locked
+          session. A Redis store leaves capacity to Redis (``maxmemory``, ``volatile-lru``).
         - A store with a per-tenant quota counts a tenant's stored and reserved sessions
           (:func:`tenant_of` their keys); :meth:`reserve` raises
           :class:`service.errors.TenantQuotaExceeded` for a tenant at its quota before it

@@ -10,7 +10,7 @@ from collections.abc import Callable
 from contextlib import AbstractAsyncContextManager
 
 from service.errors import SessionCapacityExceeded, TenantQuotaExceeded
-from service.store.base import EvictionHook, SessionState, SessionStore, check_limits, tenant_of
+from service.store.base import EvictionHook, SessionState, SessionStore, StoreLimits, tenant_of
 from service.store.locks import SessionLocks
 
 log = logging.getLogger(__name__)
@@ -20,43 +20,37 @@ class MemoryStore(SessionStore):
     """Sessions of one process, in least-recently-posted-first order.
 
     Args:
-        ttl_s (float): idle time after which a session is evicted (reason ``ttl``).
-        max_sessions (int): capacity; a new session evicts the least recently used one
-            (reason ``capacity``) that is idle for ``min_idle_s`` and not locked.
-        min_idle_s (float): a session posted to more recently is never evicted for capacity.
-        max_pending (int): requests that may wait for one session's lock.
-        max_bytes (int, optional): budget for the sessions' records (``SessionState.nbytes``);
-            over it, least recently used idle sessions are evicted (reason ``capacity``).
-        max_sessions_per_tenant (int, optional): sessions (stored or reserved) one tenant's
-            keys (``<tenant>/<id>``) may hold; a new one beyond is refused with
-            :class:`~service.errors.TenantQuotaExceeded`, before any eviction (default: none).
-        retry_after_s (int): ``Retry-After`` of the 429/503 refusals.
+        limits (StoreLimits): TTL, capacity (``max_sessions``; a new session evicts the least
+            recently used one, reason ``capacity``, idle for ``min_idle_s`` and not locked),
+            the byte budget (``max_bytes``: over it, least recently used idle sessions are
+            evicted), the per-session pending bound, the tenant quota (sessions, stored or
+            reserved, of one tenant's keys ``<tenant>/<id>``; one beyond is refused with
+            :class:`~service.errors.TenantQuotaExceeded` before any eviction) and
+            ``Retry-After``.
         on_evict (Callable[[str], None], optional): called with the reason of each eviction.
         clock (Callable[[], float], optional): monotonic seconds (default: ``time.monotonic``).
     """
 
     def __init__(
         self,
+        limits: StoreLimits,
         *,
-        ttl_s: float,
-        max_sessions: int,
-        min_idle_s: float = 0.0,
-        max_pending: int = 8,
-        max_bytes: int | None = None,
-        max_sessions_per_tenant: int | None = None,
-        retry_after_s: int = 1,
         on_evict: EvictionHook | None = None,
         clock: Callable[[], float] | None = None,
     ) -> None:
-        check_limits(ttl_s, max_sessions, max_pending, max_sessions_per_tenant)
-        self.ttl_s, self.max_sessions, self.min_idle_s = ttl_s, max_sessions, min_idle_s
-        self.max_pending, self.retry_after_s = max_pending, retry_after_s
-        self.max_bytes, self.max_sessions_per_tenant = max_bytes, max_sessions_per_tenant
+        self.limits = limits
+        self.ttl_s, self.max_sessions, self.min_idle_s = (
+            limits.ttl_s, limits.max_sessions, limits.min_idle_s
+        )  # fmt: skip
+        self.max_pending, self.retry_after_s = limits.max_pending, limits.retry_after_s
+        self.max_bytes, self.max_sessions_per_tenant = (
+            limits.max_bytes, limits.max_sessions_per_tenant
+        )  # fmt: skip
         self.nbytes = 0  # sum of the stored states' ``nbytes``
         self._on_evict = on_evict or (lambda reason: None)
         self._clock = clock or time.monotonic
         self._sessions: OrderedDict[str, SessionState] = OrderedDict()
-        self._locks = SessionLocks(max_pending, retry_after_s)
+        self._locks = SessionLocks(limits.max_pending, limits.retry_after_s)
         # Admitted new sessions whose first frame is still being computed: they hold a slot,
         # so concurrent new sessions cannot all pass admission and then push live ones out.
         self._reserved: set[str] = set()

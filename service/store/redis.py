@@ -1,28 +1,48 @@
-"""The Redis session store: sessions shared by every worker of every replica.
+"""The Redis session store: sessions shared by every worker of every replica, on one Redis or on
+a Redis Cluster.
 
-Layout (every key starts with ``curve:{<checkpoint sha256>}:v<record format>:``
-(:func:`key_prefix`), one hash tag, so a Redis Cluster keeps a deployment's keys, and the scripts
-that touch several of them, in one slot):
+``CURVE_SESSION_STORE`` picks the client by its scheme: ``redis://host:port/db`` (``rediss://``
+for TLS) is one Redis, ``redis+cluster://host:port`` (``rediss+cluster://``) a Redis Cluster
+reached through any of its nodes (redis-py's ``RedisCluster``: it finds the others, follows
+``MOVED``/``ASK`` and refreshes the topology after a failover; this module does not).
 
-- ``f:<key>``: the session's frames, a list oldest first, one binary record a frame
-  (:mod:`service.store.codec`), trimmed to T by the append script (``RPUSH``/``LTRIM``);
-- ``m:<key>``: a hash of the latest prediction, ``created_at``, ``updated_at``, ``last`` (the
-  last accepted ``frame_index``) and ``predictions`` (the answers for the window's frames, JSON);
-- ``lru``: a sorted set of the stored sessions by ``updated_at`` (least recently posted first),
-  the shared LRU that capacity eviction reads; ``res``: the admitted new sessions whose first frame
-  is being computed, by admission time; ``ten``: stored plus reserved sessions by tenant (the
-  quota); ``bytes`` and ``total``: each session's ``SessionState.nbytes`` and their sum (the
-  byte budget).
+Layout. A session is one hash, ``curve:<checkpoint sha256>:v<layout>.<record format>:{<key>}``
+(:func:`session_key`), where ``<key>`` is ``<tenant>/<session id>``: the braces make the tenant
+and session the key's hash tag, so each session lands in a slot of its own choosing and a
+Cluster spreads sessions over its masters. The hash holds the latest prediction, ``created_at``,
+``updated_at``, ``last`` (the last accepted ``frame_index``), ``n`` (frames appended so far),
+``predictions`` (the window's answers, JSON) and the window as a ring of T slots: ``r<i>``, the
+frame's record without its embedding (:mod:`service.store.codec`), and ``e<i>``, its embedding
+(``float32``, little-endian). One key a session: Redis expires or evicts a session whole.
+
+Each tenant has an index, ``curve:<sha>:v<layout>.<format>:t:{<tenant>}`` (:func:`index_key`), a
+sorted set of its sessions (the quota and ``GET /v1/sessions``), in the tenant's own slot. Every
+script touches one key, passed in ``KEYS``; nothing is shared by all sessions, so nothing
+serialises them on one node. The scripts are ``service/store/lua/*.lua``, called by the names
+their headers declare (:mod:`service.store.scripts`).
 
 Why the checkpoint's sha256 is in every key: the frames hold the embeddings the model computed;
 a replica started on other weights sees other keys, so it never feeds a stale embedding to its
 temporal module (the old sessions age out by their TTL).
 
-Times are wall-clock seconds (``time.time``): monotonic clocks do not compare across machines.
-Idle TTL is ``PEXPIRE`` on the session's two keys, refreshed by every append; the ``lru`` entry of
-an expired session is removed by the next :meth:`RedisStore.sweep`, :meth:`RedisStore.get` or
-admission, which returns it so the eviction is counted once (reason ``ttl``), as the in-process
-store counts it.
+What capacity, quota and eviction mean here:
+
+- **TTL**: ``PEXPIRE`` on the session's hash, refreshed by every append; Redis removes an idle
+  session itself (its ``expired_keys`` counts them; the service's eviction counter does not).
+- **Capacity** is Redis's memory: run each node with ``maxmemory`` and ``maxmemory-policy
+  volatile-lru`` (every session key has a TTL), and Redis evicts the least recently used sessions
+  of a node when that node is full (its ``evicted_keys`` counts them). ``CURVE_MAX_SESSIONS``,
+  ``CURVE_MAX_SESSION_BYTES`` and ``CURVE_SESSION_MIN_IDLE_S`` bound the in-process store only;
+  on a Cluster, capacity is per master, and the masters share the sessions by hash slot. A
+  session evicted while its frame was computed is written again whole by the append (the
+  ``missing`` reply; one more round trip, that case only). With ``noeviction``, a full Redis
+  refuses the append: 503 ``store-unavailable``.
+- **Quota** (``CURVE_TENANT_MAX_SESSIONS``): the tenant's index counts its sessions, stored or
+  being created. The admission script refuses a session beyond the quota atomically in the
+  tenant's slot, so concurrent admissions on any replicas cannot overshoot it; at the quota, the
+  entries whose session is gone (expired, evicted, or a request that died before its first
+  frame was stored) are dropped and the admission tried once more. A tenant at its quota never
+  pushes out another tenant's session (nothing is evicted for a quota).
 
 Locking. The interface's :meth:`RedisStore.lock` is a per-process ``asyncio.Lock`` (with the
 per-process pending limit, 429 ``session-busy``); it costs no round trip. Across processes no lock
@@ -33,40 +53,44 @@ a fencing token to carry (the stored ``last`` is the fence). What no lock means:
 frames of one session posted at once to two processes are both accepted when they arrive in
 order (the later one's prediction then did not see the earlier one's frame); a client posts a
 session's frames one after another, so this needs a misbehaving client, and changes no order.
-A session being computed in another process is spared from capacity eviction by ``min_idle_s``
-only (a local lock cannot be seen from there); if it is evicted meanwhile, the append finds it
-gone and the whole window is written again (a second round trip, that rare case only); the
-same holds for a session the TTL sweep removed while its frame was computing.
 
-Round trips per frame: one script for :meth:`get` and one for :meth:`put` (the append); a new
-session's first frame adds one for :meth:`reserve`. Scripts run by ``EVALSHA`` (``SCRIPT LOAD``
-once per script after a Redis restart).
+Round trips per frame of a live session: one ``HGETALL`` (the read) and one script (the
+append, pipelined with its ``WAIT`` when replicas are asked for); a new session's first frame
+adds the admission; every half TTL of a session's life, one ``ZADD`` refreshes its index entry.
+
+Durability (``replicas``, ``CURVE_SESSION_STORE_REPLICAS``): with 0, a frame is acknowledged once
+its master applied it; a failover can lose the writes its replica had not received yet
+(asynchronous replication). With N >= 1, every append is followed, on the same connection, by
+``WAIT N <wait_ms>``: a frame is acknowledged (200, or the 409 that names it) only once N
+replicas hold it, so a promoted replica has every acknowledged frame. When fewer replicas
+confirm in time (a master whose replica is down, or lagging), the answer is 503 with the
+append's unknown outcome: the frame is on the master, not confirmed, and the client retries it.
+A shard without a live replica therefore refuses frames until one is back: durability first.
 
 Faults. Any Redis error (unreachable, a timeout, a refused command, ``LOADING`` while a restarted
-server reads its append-only file) is raised as :class:`service.errors.StoreUnavailable`: 503
-with ``Retry-After``, never a 500; :meth:`ping` is false meanwhile, so ``/health/ready`` is 503
-(liveness is untouched: a restart of the service would not help). The socket timeout
+server reads its append-only file, ``CLUSTERDOWN``, a slot whose master is failing over) is
+raised as :class:`service.errors.StoreUnavailable`: 503 with ``Retry-After``, never a 500.
+:meth:`ping` is false only when no node answers, so ``/health/ready`` keeps a replica in service
+while one shard fails over (that shard's sessions answer 503). The socket timeout
 (``socket_timeout_s``, connect and command) bounds a hung or partitioned Redis: 503 within it,
-not at the request deadline. Nothing is retried: a resent append whose first reply was lost
-would answer 409 for a frame that was applied. Recovery needs no restart of the service:
-
-- redis-py checks each pooled connection as it hands it out, before anything is sent on it; one
-  that the stopped Redis closed is reopened there, so no command is ever resent, and the first
-  request after Redis returns is served;
-- a restarted Redis has an empty script cache: the first ``EVALSHA`` of each script answers
-  ``NOSCRIPT`` (which means it did not run) and redis-py's ``Script`` loads it and runs it once;
-  safe for the append too, because nothing ran the first time.
+not at the request deadline. Nothing is retried after a connection error: a resent append whose
+first reply was lost would answer 409 for a frame that was applied. What is resent is what did
+not run: a redirection (``MOVED``, ``ASK``, ``TRYAGAIN`` while a slot migrates) and ``NOSCRIPT``
+(a restarted or promoted node has an empty script cache: the script is sent whole, ``EVAL``,
+which caches it). Recovery needs no restart of the service: redis-py checks each pooled
+connection before it sends on it and reopens one the server closed, and the cluster client
+refreshes its slot map after the error.
 
 What a 503 says. From :meth:`get`, :meth:`reserve`, :meth:`delete`: nothing was changed. From
 the append, the outcome is unknown: Redis may have run the script and died, or been cut off,
-before its reply arrived; the problem's ``detail`` says so. The client retries the same frame and
-gets 200 (it had not been stored) or 409 ``frame-out-of-order`` whose ``last_frame_index`` is
-that very frame (it had: the 409 is the acknowledgement the 503 lost). That an acknowledged
-frame survives a Redis restart is Redis's persistence: with ``appendonly yes`` and ``appendfsync
-always`` a write is on disk before its reply is sent, so even a killed Redis comes back with every
-acknowledged frame (``tests/service/test_redis_faults.py``); ``everysec`` can lose the last second
-or two of them at a crash; without persistence a restart loses every session (a client's next
-frame then starts a new one).
+before its reply arrived, or the replicas did not confirm it; the problem's ``detail`` says so.
+The client retries the same frame and gets 200 (it had not been stored) or 409
+``frame-out-of-order`` whose ``last_frame_index`` is that very frame (it had: the 409 is the
+acknowledgement the 503 lost, confirmed by the replicas as an append is). That an acknowledged
+frame survives a restart of a Redis without replicas is its persistence: with ``appendonly yes``
+and ``appendfsync always`` a write is on disk before its reply is sent
+(``tests/service/test_redis_faults.py``); without persistence a restart loses every session (a
+client's next frame then starts a new one).
 """
 
 from __future__ import annotations
@@ -77,205 +101,43 @@ import logging
 import time
 from collections.abc import Awaitable, Callable
 from contextlib import AbstractAsyncContextManager
+from dataclasses import replace
 from typing import Any, TypeVar
 
+import numpy as np
 import redis.asyncio as aioredis
+from redis.asyncio.cluster import ClusterNode, RedisCluster
 from redis.asyncio.retry import Retry
 from redis.backoff import NoBackoff
-from redis.exceptions import RedisError
+from redis.exceptions import AskError, MovedError, NoScriptError, RedisError, TryAgainError
 
-from service.errors import (
-    FrameOutOfOrder,
-    SessionCapacityExceeded,
-    StoreUnavailable,
-    TenantQuotaExceeded,
-)
+from service.errors import FrameOutOfOrder, StoreUnavailable, TenantQuotaExceeded
+from service.records import GraphFrame
 from service.store.base import (
-    EvictionHook,
     FramePrediction,
     SessionState,
     SessionStore,
-    check_limits,
+    StoreLimits,
+    tenant_of,
 )
 from service.store.codec import FORMAT_VERSION, CodecError, frame_from_bytes, frame_to_bytes
 from service.store.locks import SessionLocks
+from service.store.scripts import LuaScript, load
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
 
-# Shared by the scripts: ARGV[1] is the key prefix. ``evict`` removes one session wholly and
-# returns 1 when it was still listed (so each eviction is counted by exactly one caller).
-_LUA_COMMON = """
-local P = ARGV[1]
-local function tenant(m)
-  local at = string.find(m, '/', 1, true)
-  if at then return string.sub(m, 1, at - 1) end
-  return nil
-end
-local function tenant_add(m, delta)
-  local t = tenant(m)
-  if t then
-    if redis.call('HINCRBY', P .. 'ten', t, delta) <= 0 then redis.call('HDEL', P .. 'ten', t) end
-  end
-end
-local function evict(m)
-  redis.call('DEL', P .. 'f:' .. m, P .. 'm:' .. m)
-  local listed = redis.call('ZREM', P .. 'lru', m)
-  local b = tonumber(redis.call('HGET', P .. 'bytes', m) or '0')
-  redis.call('HDEL', P .. 'bytes', m)
-  if b ~= 0 then redis.call('DECRBY', P .. 'total', b) end
-  if listed == 1 then tenant_add(m, -1) end
-  return listed
-end
-local function sweep(now, ttl)
-  local n = 0
-  for _, m in ipairs(redis.call('ZRANGEBYSCORE', P .. 'lru', '-inf', '(' .. (now - ttl))) do
-    n = n + evict(m)
-  end
-  -- a reservation older than the TTL belongs to a request that died with its process
-  for _, m in ipairs(redis.call('ZRANGEBYSCORE', P .. 'res', '-inf', '(' .. (now - ttl))) do
-    if redis.call('ZREM', P .. 'res', m) == 1 then tenant_add(m, -1) end
-  end
-  return n
-end
-local function over(adding, max_sessions, max_bytes)
-  local n = redis.call('ZCARD', P .. 'lru') + redis.call('ZCARD', P .. 'res') + adding
-  if n > max_sessions then return true end
-  if max_bytes <= 0 then return false end
-  local total = tonumber(redis.call('GET', P .. 'total') or '0')
-  if adding == 1 then return total >= max_bytes end
-  return total > max_bytes
-end
-local function victim(now, min_idle, except)
-  local c = redis.call('ZRANGEBYSCORE', P .. 'lru', '-inf', now - min_idle, 'LIMIT', 0, 2)
-  for _, m in ipairs(c) do if m ~= except then return m end end
-  return nil
-end
-"""
+CLUSTER_SCHEMES = ("redis+cluster://", "rediss+cluster://")
+SCHEMES = ("redis://", "rediss://", *CLUSTER_SCHEMES)
+# The hash layout (one hash a session, the window a ring of record and embedding fields).
+LAYOUT_VERSION = 2
+# A redirection (MOVED, ASK, TRYAGAIN) or NOSCRIPT means the script did not run and is resent;
+# this many sends, then 503. A slot moves once per redirection, so two or three suffice.
+_SENDS = 5
+_TRYAGAIN_PAUSE_S = 0.05  # a key of a slot being migrated: the migration of that key ends soon
+_EMBEDDING = np.dtype("<f4")
 
-# ARGV: prefix, key, now, ttl, spare (1: the caller's process holds another request's lock).
-# -> {0} absent, {1} absent and evicted for TTL, {2, meta..., frames...} found.
-_GET = (
-    _LUA_COMMON
-    + """
-local m, now, ttl = ARGV[2], tonumber(ARGV[3]), tonumber(ARGV[4])
-local meta = redis.call('HGETALL', P .. 'm:' .. m)
-if #meta == 0 then
-  if redis.call('ZSCORE', P .. 'lru', m) then return {evict(m)} end  -- expired by PEXPIRE
-  return {0}
-end
-local updated = tonumber(redis.call('HGET', P .. 'm:' .. m, 'updated_at'))
-if now - updated > ttl and ARGV[5] == '0' then return {evict(m)} end
-local out = {2, #meta}
-for _, v in ipairs(meta) do out[#out + 1] = v end
-for _, v in ipairs(redis.call('LRANGE', P .. 'f:' .. m, 0, -1)) do out[#out + 1] = v end
-return out
-"""
-)
-
-# ARGV: prefix, key, now, ttl_ms, T, frame_index, window_frames, nbytes, max_sessions,
-#       max_bytes, min_idle, probability, uncertainty, uncertain, created_at, updated_at,
-#       predictions (JSON: the window's answers), frames... (the new frame only, or the whole
-#       window when the session vanished).
-# -> {'ok', capacity_evictions} | {'order', last} | {'missing'}.
-#
-# frame_index stays the decimal text Python sent, stored as it is in ``last``: a Lua number is a
-# double, exact only up to 2^53, and indices go up to 2^63 - 1. Canonical digits (no sign, no
-# leading zero) order by their length, then by two parts of at most 10 digits, each exact.
-_APPEND = (
-    _LUA_COMMON
-    + """
-local function after(a, b)
-  if #a ~= #b then return #a > #b end
-  local cut = #a - 9
-  if cut <= 0 then return tonumber(a) > tonumber(b) end
-  local high_a, high_b = tonumber(string.sub(a, 1, cut)), tonumber(string.sub(b, 1, cut))
-  if high_a ~= high_b then return high_a > high_b end
-  return tonumber(string.sub(a, cut + 1)) > tonumber(string.sub(b, cut + 1))
-end
-local m, now, ttl_ms, T = ARGV[2], tonumber(ARGV[3]), tonumber(ARGV[4]), tonumber(ARGV[5])
-local index, window, nbytes = ARGV[6], tonumber(ARGV[7]), tonumber(ARGV[8])
-local max_sessions, max_bytes, min_idle = tonumber(ARGV[9]), tonumber(ARGV[10]), tonumber(ARGV[11])
-local fk, mk = P .. 'f:' .. m, P .. 'm:' .. m
-local sent = #ARGV - 17
-local last = redis.call('HGET', mk, 'last')
-if last and not after(index, last) then
-  if redis.call('ZREM', P .. 'res', m) == 1 then tenant_add(m, -1) end
-  return {'order', last}
-end
-if not last then
-  if window > sent then return {'missing'} end
-  redis.call('DEL', fk)
-  if redis.call('ZREM', P .. 'res', m) == 0 and not redis.call('ZSCORE', P .. 'lru', m) then
-    tenant_add(m, 1)
-  end
-end
-for k = 18, #ARGV do redis.call('RPUSH', fk, ARGV[k]) end
-redis.call('LTRIM', fk, -T, -1)
-redis.call('HSET', mk, 'probability', ARGV[12], 'uncertainty', ARGV[13], 'uncertain', ARGV[14],
-  'created_at', ARGV[15], 'updated_at', ARGV[16], 'last', index, 'predictions', ARGV[17])
-redis.call('PEXPIRE', fk, ttl_ms)
-redis.call('PEXPIRE', mk, ttl_ms)
-redis.call('ZADD', P .. 'lru', ARGV[16], m)
-local before = tonumber(redis.call('HGET', P .. 'bytes', m) or '0')
-redis.call('HSET', P .. 'bytes', m, nbytes)
-redis.call('INCRBY', P .. 'total', nbytes - before)
-local evicted = 0
-while over(0, max_sessions, max_bytes) do
-  local v = victim(now, min_idle, m)
-  if not v then break end
-  evicted = evicted + evict(v)
-end
-return {'ok', evicted}
-"""
-)
-
-# ARGV: prefix, key, now, ttl, max_sessions, max_bytes, min_idle, quota (0: none).
-# -> {'ok', ttl_evictions, capacity_evictions} | {'quota', ttl} | {'capacity', ttl}.
-_RESERVE = (
-    _LUA_COMMON
-    + """
-local m, now, ttl = ARGV[2], tonumber(ARGV[3]), tonumber(ARGV[4])
-local max_sessions, max_bytes, min_idle = tonumber(ARGV[5]), tonumber(ARGV[6]), tonumber(ARGV[7])
-local quota = tonumber(ARGV[8])
-if redis.call('EXISTS', P .. 'm:' .. m) == 1 then return {'ok', 0, 0} end
-local expired = sweep(now, ttl)
-if redis.call('ZSCORE', P .. 'res', m) then return {'ok', expired, 0} end
-local t = tenant(m)
-if quota > 0 and t and tonumber(redis.call('HGET', P .. 'ten', t) or '0') >= quota then
-  return {'quota', expired}
-end
-local evicted = 0
-if over(1, max_sessions, max_bytes) then
-  local v = victim(now, min_idle, m)
-  if not v then return {'capacity', expired} end
-  evicted = evict(v)
-end
-redis.call('ZADD', P .. 'res', now, m)
-tenant_add(m, 1)
-return {'ok', expired, evicted}
-"""
-)
-
-_RELEASE = (
-    _LUA_COMMON
-    + """
-if redis.call('ZREM', P .. 'res', ARGV[2]) == 1 then tenant_add(ARGV[2], -1) end
-return 0
-"""
-)
-
-_DELETE = (
-    _LUA_COMMON
-    + """
-local existed = redis.call('EXISTS', P .. 'm:' .. ARGV[2])
-evict(ARGV[2])
-return existed
-"""
-)
-
-_SWEEP = _LUA_COMMON + "return sweep(tonumber(ARGV[2]), tonumber(ARGV[3]))\n"
-
+APPEND, ADMIT = load("append"), load("admit")
 
 _UNAVAILABLE = "the session store is unavailable; retry later (stateless /v1/predict is served)"
 # The append is the one command whose failure leaves its outcome unknown (see the docstring).
@@ -285,10 +147,24 @@ _APPEND_UNKNOWN = (
 )
 
 
+def is_cluster_url(url: str) -> bool:
+    return url.startswith(CLUSTER_SCHEMES)
+
+
 def key_prefix(namespace: str) -> str:
-    """Every key's start: the namespace (the checkpoint's sha256) as the one hash tag, then the
-    record format, so a replica of another format never reads these records."""
-    return f"curve:{{{namespace}}}:v{FORMAT_VERSION}:"
+    """Every key's start: the namespace (the checkpoint's sha256), then the layout and record
+    format, so a replica of another layout or format never reads these records."""
+    return f"curve:{namespace}:v{LAYOUT_VERSION}.{FORMAT_VERSION}:"
+
+
+def session_key(namespace: str, key: str) -> str:
+    """The session's hash: ``<tenant>/<session id>`` is its hash tag (its slot)."""
+    return f"{key_prefix(namespace)}{{{key}}}"
+
+
+def index_key(namespace: str, tenant: str) -> str:
+    """The tenant's index of sessions, in the tenant's slot (``""``: keys no tenant view made)."""
+    return f"{key_prefix(namespace)}t:{{{tenant}}}"
 
 
 def _text(value: bytes | str) -> str:
@@ -308,77 +184,90 @@ def _predictions(text: str) -> tuple[FramePrediction, ...]:
     )
 
 
+def _frame_fields(frame: GraphFrame) -> tuple[bytes, bytes]:
+    """``(record without the embedding, embedding)``: the two ring fields of one frame."""
+    bare = replace(frame, embedding=np.zeros(0, np.float32))
+    return frame_to_bytes(bare), frame.embedding.astype(_EMBEDDING, copy=False).tobytes()
+
+
+def _frame(record: bytes, embedding: bytes) -> GraphFrame:
+    if len(embedding) % _EMBEDDING.itemsize:
+        raise CodecError(f"an embedding of {len(embedding)} bytes is not float32 values")
+    bare = frame_from_bytes(record)
+    values = np.frombuffer(embedding, _EMBEDDING).astype(np.float32, copy=False)
+    return replace(bare, embedding=values)
+
+
+def _client(url: str, socket_timeout_s: float) -> aioredis.Redis | RedisCluster:
+    # No client-side retry after a connection error: a resent append whose first reply was lost
+    # would answer 409 for a frame that was applied; a 503 lets the client retry, and its 409
+    # then says so. (Redirections are followed all the same: they mean "not run here".)
+    options: dict[str, Any] = dict(
+        socket_timeout=socket_timeout_s,
+        socket_connect_timeout=socket_timeout_s,
+        retry=Retry(NoBackoff(), 0),
+    )
+    if is_cluster_url(url):
+        # Uncovered slots (a master failing over) fail their own sessions, not the client.
+        return RedisCluster.from_url(
+            url.replace("+cluster", "", 1), require_full_coverage=False, **options
+        )
+    return aioredis.from_url(url, **options)
+
+
 class RedisStore(SessionStore):
-    """Sessions in Redis, shared by every process that names the same server and checkpoint.
+    """Sessions in Redis (one server or a Cluster), shared by every process that names the
+    same store and checkpoint.
 
     Args:
-        url (str): ``redis://host:port/db`` (``rediss://`` for TLS).
-        namespace (str): the checkpoint's sha256; part of every key (see the module docstring).
-        window (int): T, frames a session keeps (the list is trimmed to it).
-        ttl_s (float): idle time after which a session expires (reason ``ttl``).
-        max_sessions (int): capacity shared by every process; a new session evicts the least
-            recently posted one idle for ``min_idle_s`` (reason ``capacity``) or gets 503.
-        min_idle_s (float): a session posted to more recently is never evicted for capacity.
-        max_pending (int): requests of this process that may wait for one session (429 beyond).
-        max_bytes (int, optional): budget of all sessions' ``SessionState.nbytes``.
-        max_sessions_per_tenant (int, optional): the tenant quota (429 ``tenant-quota``).
-        retry_after_s (int): ``Retry-After`` of the 429/503 refusals.
-        on_evict (Callable[[str], None], optional): called with the reason of each eviction.
+        url (str): ``redis://host:port/db``, ``rediss://...``, ``redis+cluster://host:port`` or
+            ``rediss+cluster://host:port`` (any node of the cluster).
+        limits (StoreLimits): the TTL, the tenant quota, the per-process pending bound, the
+            admission time and ``Retry-After`` (capacity is Redis's ``maxmemory``; see the
+            module docstring).
+        namespace (str): the checkpoint's sha256; part of every key.
+        window (int): T, frames a session keeps (the ring's size).
         clock (Callable[[], float], optional): wall-clock seconds (default: ``time.time``).
         socket_timeout_s (float): connect and command timeout; past it, 503 (default: 2.0).
+        replicas (int): replicas that must confirm an append before it is acknowledged
+            (``WAIT``; default: 0, none).
+        wait_ms (int): how long an append waits for them; fewer in time: 503 (default: 500).
     """
 
     def __init__(
         self,
         url: str,
+        limits: StoreLimits,
         *,
         namespace: str,
         window: int,
-        ttl_s: float,
-        max_sessions: int,
-        min_idle_s: float = 0.0,
-        max_pending: int = 8,
-        max_bytes: int | None = None,
-        max_sessions_per_tenant: int | None = None,
-        retry_after_s: int = 1,
-        on_evict: EvictionHook | None = None,
         clock: Callable[[], float] | None = None,
         socket_timeout_s: float = 2.0,
+        replicas: int = 0,
+        wait_ms: int = 500,
     ) -> None:
-        check_limits(ttl_s, max_sessions, max_pending, max_sessions_per_tenant)
         if window < 1:
             raise ValueError("window must be >= 1")
-        self.url, self.window, self.ttl_s = url, window, ttl_s
-        self.max_sessions, self.min_idle_s, self.max_pending = max_sessions, min_idle_s, max_pending
-        self.max_bytes, self.quota = max_bytes or 0, max_sessions_per_tenant or 0
-        self.retry_after_s = retry_after_s
-        self.prefix = key_prefix(namespace)
-        self._on_evict = on_evict or (lambda reason: None)
+        if not url.startswith(SCHEMES):
+            raise ValueError(f"a Redis store's URL starts with one of {', '.join(SCHEMES)}")
+        if replicas < 0 or wait_ms < 1:
+            raise ValueError("replicas must be >= 0 and wait_ms >= 1")
+        if replicas and wait_ms / 1000 >= socket_timeout_s:
+            raise ValueError("wait_ms must be shorter than the socket timeout")
+        self.url, self.limits, self.window = url, limits, window
+        self.namespace, self.prefix = namespace, key_prefix(namespace)
+        self.replicas, self.wait_ms = replicas, wait_ms
+        self.cluster = is_cluster_url(url)
         self._clock = clock or time.time
-        self._locks = SessionLocks(max_pending, retry_after_s)
-        # No client-side retry: a resent append whose first reply was lost would answer 409 for
-        # a frame that was applied; a 503 lets the client retry, and its 409 then says so.
-        self._redis = aioredis.from_url(
-            url,
-            socket_timeout=socket_timeout_s,
-            socket_connect_timeout=socket_timeout_s,
-            retry=Retry(NoBackoff(), 0),
-        )
-        self._scripts = {
-            name: self._redis.register_script(source)
-            for name, source in (
-                ("get", _GET),
-                ("append", _APPEND),
-                ("reserve", _RESERVE),
-                ("release", _RELEASE),
-                ("delete", _DELETE),
-                ("sweep", _SWEEP),
-            )
-        }
+        self._locks = SessionLocks(limits.max_pending, limits.retry_after_s)
+        self._redis = _client(url, socket_timeout_s)
 
     # ------------------------------------------------------------------ plumbing
     def now(self) -> float:
         return self._clock()
+
+    def _unavailable(self, detail: str = _UNAVAILABLE) -> StoreUnavailable:
+        return StoreUnavailable(detail, retry_after_s=self.limits.retry_after_s)
 
     async def _call(
         self, operation: Callable[[], Awaitable[T]], *, detail: str = _UNAVAILABLE
@@ -387,16 +276,23 @@ class RedisStore(SessionStore):
             return await operation()
         except (RedisError, OSError) as exc:
             log.warning("session store (Redis) failed: %s", exc)
-            raise StoreUnavailable(detail, retry_after_s=self.retry_after_s) from None
+            raise self._unavailable(detail) from None
 
-    async def _run(self, name: str, *args: Any, detail: str = _UNAVAILABLE) -> Any:
-        script = self._scripts[name]
-        return await self._call(lambda: script(keys=[], args=[self.prefix, *args]), detail=detail)
+    async def _eval(self, script: LuaScript, keys: list[str], argv: list[Any]) -> Any:
+        """``EVALSHA``; ``EVAL`` (which caches it) when the node does not know the script."""
+        try:
+            return await self._redis.evalsha(script.sha, len(keys), *keys, *argv)
+        except NoScriptError:
+            return await self._redis.eval(script.source, len(keys), *keys, *argv)
 
-    def _evicted(self, reason: str, n: int) -> None:
-        for _ in range(int(n)):
-            log.info("evicted a session (%s)", reason)
-            self._on_evict(reason)
+    def _session(self, key: str) -> str:
+        return session_key(self.namespace, key)
+
+    def _index(self, key: str) -> str:
+        return index_key(self.namespace, tenant_of(key) or "")
+
+    def _ttl_ms(self) -> int:
+        return max(1, round(self.limits.ttl_s * 1000))
 
     # ------------------------------------------------------------------ locks
     def lock(self, session_id: str) -> AbstractAsyncContextManager[None]:
@@ -404,39 +300,38 @@ class RedisStore(SessionStore):
 
     # ------------------------------------------------------------------ sessions
     async def get(self, session_id: str) -> SessionState | None:
-        # A session another request of this process holds is in use (its frame is computing).
-        spare = self._locks.holder(session_id) not in (None, asyncio.current_task())
-        reply = await self._run("get", session_id, self.now(), self.ttl_s, int(spare))
-        if int(reply[0]) != 2:
-            self._evicted("ttl", int(reply[0]))
+        raw = await self._call(lambda: self._redis.hgetall(self._session(session_id)))
+        if not raw:
             return None
-        n_meta = int(reply[1])
-        flat = [_text(v) for v in reply[2 : 2 + n_meta]]
-        meta = dict(zip(flat[::2], flat[1::2], strict=True))
+        fields = {_text(k): v for k, v in raw.items()}
         try:
-            frames = tuple(frame_from_bytes(raw) for raw in reply[2 + n_meta :])
-        except CodecError as exc:  # written by something else: refused, never a 500
+            n = int(fields["n"])
+            kept = min(n, self.window)
+            ring = [(n - kept + k) % self.window for k in range(kept)]
+            frames = tuple(_frame(fields[f"r{i}"], fields[f"e{i}"]) for i in ring)
+            meta = {k: _text(fields[k]) for k in ("probability", "uncertainty", "uncertain")}
+            return SessionState(
+                session_id=session_id,
+                frames=frames,
+                collision_probability=float(meta["probability"]),
+                uncertainty=float(meta["uncertainty"]),
+                uncertain=meta["uncertain"] == "1",
+                created_at=float(fields["created_at"]),
+                updated_at=float(fields["updated_at"]),
+                predictions=_predictions(_text(fields.get("predictions", b"[]"))),
+            )
+        except (CodecError, KeyError, ValueError) as exc:  # written by something else: refused
             log.error("session %r holds a record this store cannot read: %s", session_id, exc)
-            raise StoreUnavailable(
-                "the session's stored frames cannot be read; delete the session to start it again",
-                retry_after_s=self.retry_after_s,
+            raise self._unavailable(
+                "the session's stored frames cannot be read; delete the session to start it again"
             ) from None
-        return SessionState(
-            session_id=session_id,
-            frames=frames,
-            collision_probability=float(meta["probability"]),
-            uncertainty=float(meta["uncertainty"]),
-            uncertain=meta["uncertain"] == "1",
-            created_at=float(meta["created_at"]),
-            updated_at=float(meta["updated_at"]),
-            predictions=_predictions(meta.get("predictions", "[]")),
-        )
 
     async def put(self, state: SessionState) -> None:
         """Append the state's last frame (the one atomic step; see the module docstring).
 
         Raises:
             FrameOutOfOrder: another process stored this ``frame_index`` or a later one first.
+            StoreUnavailable: Redis failed, or fewer replicas than asked for confirmed the append.
         """
         reply = await self._append(state, state.frames[-1:])
         if _text(reply[0]) == "missing":  # evicted while its frame was computed: write it whole
@@ -448,95 +343,237 @@ class RedisStore(SessionStore):
                 f"{last}",
                 extensions={"last_frame_index": last},
             )
-        self._evicted("capacity", int(reply[1]))
+        if int(reply[1]):  # the index entry is half a TTL old, or the session was written again
+            await self._reindex(state.session_id)
 
-    async def _append(self, state: SessionState, frames: tuple[Any, ...]) -> Any:
-        return await self._run(
-            "append",
-            state.session_id,
-            self.now(),
-            max(1, round(self.ttl_s * 1000)),
-            self.window,
-            str(state.last_frame_index),  # canonical decimal text (see _APPEND)
-            len(state.frames),
-            state.nbytes,
-            self.max_sessions,
-            self.max_bytes,
-            self.min_idle_s,
-            repr(state.collision_probability),
-            repr(state.uncertainty),
-            int(state.uncertain),
-            repr(state.created_at),
-            repr(state.updated_at),
-            _predictions_text(state.predictions),
-            *(frame_to_bytes(f) for f in frames),
-            detail=_APPEND_UNKNOWN,
+    async def _append(self, state: SessionState, frames: tuple[GraphFrame, ...]) -> Any:
+        keys, argv = APPEND.bind(
+            {"session": self._session(state.session_id)},
+            {
+                "frame_index": str(state.last_frame_index),  # canonical decimal text
+                "window_frames": len(state.frames),
+                "capacity": self.window,
+                "ttl_ms": self._ttl_ms(),
+                "probability": repr(state.collision_probability),
+                "uncertainty": repr(state.uncertainty),
+                "uncertain": int(state.uncertain),
+                "created_at": repr(state.created_at),
+                "updated_at": repr(state.updated_at),
+                "predictions": _predictions_text(state.predictions),
+                "reindex_before": repr(state.updated_at - self.limits.ttl_s / 2),
+            },
+            rest=(part for f in frames for part in _frame_fields(f)),
         )
+        if not self.replicas:
+            return await self._call(lambda: self._eval(APPEND, keys, argv), detail=_APPEND_UNKNOWN)
+        reply, confirmed = await self._call(
+            lambda: self._append_confirmed(keys, argv), detail=_APPEND_UNKNOWN
+        )
+        if confirmed < self.replicas:
+            log.warning("an append reached %d of %d replicas", confirmed, self.replicas)
+            raise self._unavailable(
+                f"the frame reached {confirmed} of the {self.replicas} Redis replicas that must "
+                f"hold it within {self.wait_ms} ms (CURVE_SESSION_STORE_REPLICAS); retry the "
+                "same frame later: a 409 whose last_frame_index is this frame_index means it "
+                "was stored"
+            )
+        return reply
+
+    async def _append_confirmed(self, keys: list[str], argv: list[Any]) -> tuple[Any, int]:
+        """The append and ``WAIT`` on one connection: ``(the script's reply, replicas that
+        confirmed)``. WAIT counts the writes of its own connection, so both go in one pipeline
+        to one node; a redirection is followed here, never by the client, which would resend
+        the script alone, elsewhere."""
+        node: ClusterNode | None = None
+        asking, source, relearn = False, False, False
+        for _ in range(_SENDS):
+            if self.cluster:
+                node = await self._node(keys[0], node, relearn)
+            pipe = self._redis.pipeline(transaction=False)
+            route: dict[str, Any] = {"target_nodes": node} if node is not None else {}
+            if asking:
+                pipe.execute_command("ASKING", **route)
+            script = ("EVAL", APPEND.source) if source else ("EVALSHA", APPEND.sha)
+            pipe.execute_command(*script, len(keys), *keys, *argv, **route)
+            pipe.execute_command("WAIT", self.replicas, self.wait_ms, **route)
+            if self.cluster:
+                replies = await pipe.execute(raise_on_error=False, allow_redirections=False)
+            else:
+                replies = await pipe.execute(raise_on_error=False)
+            reply, confirmed = replies[-2], replies[-1]
+            asking, relearn = False, False
+            if isinstance(reply, NoScriptError):
+                source = True
+            elif isinstance(reply, MovedError):  # the slot's owner changed: route to it
+                node = self._redirected(reply)
+                relearn = node is None
+            elif isinstance(reply, AskError):  # this key has migrated already: ask its new node
+                node = self._redirected(reply)
+                asking, relearn = node is not None, node is None
+            elif isinstance(reply, TryAgainError):
+                node = None
+                await asyncio.sleep(_TRYAGAIN_PAUSE_S)
+            elif isinstance(reply, BaseException):
+                raise reply
+            elif isinstance(confirmed, BaseException):
+                raise confirmed
+            else:
+                return reply, int(confirmed)
+        raise RedisError(f"the append was redirected {_SENDS} times")
+
+    async def _node(self, key: str, redirected: ClusterNode | None, relearn: bool) -> ClusterNode:
+        """Where the append goes: the redirection's node, else the slot's owner in the client's
+        map (``relearn``: after a redirection to a node it did not know, a read of the key,
+        which follows the redirection and patches the map, comes first)."""
+        assert isinstance(self._redis, RedisCluster)
+        if redirected is not None:
+            return redirected
+        if relearn:
+            await self._redis.exists(key)
+        await self._redis.initialize()  # runs a topology refresh an earlier error asked for
+        return self._redis.get_node_from_key(key)
+
+    def _redirected(self, error: AskError) -> ClusterNode | None:
+        """The node a redirection names (None: one the client has not seen yet)."""
+        assert isinstance(self._redis, RedisCluster)
+        return self._redis.get_node(host=error.host, port=error.port)
 
     async def delete(self, session_id: str) -> bool:
-        return bool(await self._run("delete", session_id))
+        async def forget() -> bool:
+            pipe = self._redis.pipeline(transaction=False)
+            pipe.unlink(self._session(session_id))
+            pipe.zrem(self._index(session_id), session_id)
+            deleted, _ = await pipe.execute()
+            return bool(deleted)
+
+        return await self._call(forget)
 
     async def reserve(self, session_id: str) -> None:
-        reply = await self._run(
-            "reserve",
-            session_id,
-            self.now(),
-            self.ttl_s,
-            self.max_sessions,
-            self.max_bytes,
-            self.min_idle_s,
-            self.quota,
-        )
-        outcome = _text(reply[0])
-        self._evicted("ttl", int(reply[1]))
-        if outcome == "quota":
+        """Admit a new session into its tenant's index, or refuse it at the tenant's quota."""
+        if await self._admit(session_id):
+            return
+        await self._live(self._index(session_id))  # drops the entries of sessions gone
+        if not await self._admit(session_id):
+            quota = self.limits.max_sessions_per_tenant
             raise TenantQuotaExceeded(
-                f"this tenant already holds its {self.quota} sessions (CURVE_TENANT_MAX_SESSIONS); "
+                f"this tenant already holds its {quota} sessions (CURVE_TENANT_MAX_SESSIONS); "
                 "delete one or let one expire, then retry",
-                retry_after_s=self.retry_after_s,
+                retry_after_s=self.limits.retry_after_s,
             )
-        if outcome == "capacity":
-            raise SessionCapacityExceeded(
-                f"all {self.max_sessions} sessions are active; retry later or delete a session",
-                retry_after_s=self.retry_after_s,
-            )
-        self._evicted("capacity", int(reply[2]))
+
+    async def _admit(self, session_id: str) -> bool:
+        now = self.now()
+        keys, argv = ADMIT.bind(
+            {"index": self._index(session_id)},
+            {
+                "session": session_id,
+                "now": repr(now),
+                "stale_before": repr(now - self._stale_s()),
+                "quota": self.limits.max_sessions_per_tenant or 0,
+                "ttl_ms": round(self._stale_s() * 1000),
+            },
+        )
+        reply = await self._call(lambda: self._eval(ADMIT, keys, argv))
+        return _text(reply[0]) == "ok"
+
+    def _stale_s(self) -> float:
+        """Age past which an index entry's session is gone for sure: a session posted to within
+        the TTL had its entry refreshed within the half TTL before that post."""
+        return 1.5 * self.limits.ttl_s + self.limits.admission_s
 
     async def release(self, session_id: str) -> None:
-        await self._run("release", session_id)
+        async def give_back() -> None:
+            if not await self._redis.exists(self._session(session_id)):
+                await self._redis.zrem(self._index(session_id), session_id)
+
+        await self._call(give_back)
+
+    async def _live(self, index: str) -> list[tuple[str, float | None]]:
+        """``(key, updated_at)`` of the index's sessions (``None``: admitted, first frame not
+        stored yet); the entries of sessions gone are dropped from the index."""
+        now = self.now()
+
+        async def read() -> list[tuple[str, float | None]]:
+            entries = await self._redis.zrangebyscore(
+                index, now - self._stale_s(), "+inf", withscores=True
+            )
+            keys = [_text(member) for member, _ in entries]
+            pipe = self._redis.pipeline(transaction=False)
+            for key in keys:
+                pipe.hget(self._session(key), "updated_at")
+            updated = await pipe.execute() if keys else []
+            live: list[tuple[str, float | None]] = []
+            gone: list[str] = []
+            for key, (_, admitted), at in zip(keys, entries, updated, strict=True):
+                if at is not None:
+                    live.append((key, float(at)))
+                elif now - float(admitted) <= self.limits.admission_s:
+                    live.append((key, None))
+                else:
+                    gone.append(key)
+            if gone:
+                await self._redis.zrem(index, *gone)
+            return live
+
+        return await self._call(read)
 
     async def count(self) -> int:
-        return int(await self._call(lambda: self._redis.zcard(self.prefix + "lru")))
+        """Sessions stored, by a ``SCAN`` of every master (what ``/metrics`` reports)."""
+
+        async def scan() -> int:
+            match = f"{self.prefix}{{*"
+            return sum([1 async for _ in self._redis.scan_iter(match=match, count=1000)])
+
+        return await self._call(scan)
 
     async def recent(self, prefix: str, limit: int) -> list[tuple[str, float]]:
-        # ZSCAN filters in Redis (the key alphabets hold no glob character); sorted here.
-        oldest = self.now() - self.ttl_s
-
-        async def scan() -> list[tuple[str, float]]:
-            lru, match = self.prefix + "lru", prefix + "*"
-            return [
-                (_text(m), float(score))
-                async for m, score in self._redis.zscan_iter(lru, match=match, count=1000)
-                if float(score) >= oldest
-            ]
-
-        found = await self._call(scan)
+        found = [
+            (key, at)
+            for key, at in await self._live(self._index(prefix))
+            if at is not None and key.startswith(prefix)
+        ]
         return sorted(found, key=lambda item: -item[1])[:limit]
 
     async def tenant_count(self, tenant: str) -> int:
-        value = await self._call(lambda: self._redis.hget(self.prefix + "ten", tenant))
-        return int(value or 0)
+        return len(await self._live(index_key(self.namespace, tenant)))
+
+    async def _reindex(self, key: str) -> None:
+        """Write the session's index entry again: one posted to for longer than half the TTL
+        would otherwise look gone to :meth:`_live`. A failure here fails no frame (it was
+        stored): the next append past the half TTL tries again."""
+        index, now = self._index(key), self.now()
+        try:
+            pipe = self._redis.pipeline(transaction=False)
+            pipe.zadd(index, {key: now})
+            pipe.pexpire(index, round(self._stale_s() * 1000))
+            await pipe.execute()
+        except (RedisError, OSError) as exc:
+            log.warning("session store (Redis) failed to refresh an index entry: %s", exc)
 
     async def sweep(self) -> int:
-        evicted = int(await self._run("sweep", self.now(), self.ttl_s))
-        self._evicted("ttl", evicted)
-        return evicted
+        """Nothing to sweep: Redis expires idle sessions itself (``PEXPIRE``)."""
+        return 0
 
     async def ping(self) -> bool:
+        """Whether a node answers (on a Cluster: any node; one shard failing over answers its
+        own sessions 503 while this replica keeps serving the others)."""
+        if not isinstance(self._redis, RedisCluster):
+            try:
+                return bool(await self._redis.ping())
+            except (RedisError, OSError):
+                return False
         try:
-            return bool(await self._redis.ping())
+            await self._redis.initialize()
+            nodes = self._redis.get_nodes()
         except (RedisError, OSError):
             return False
+        for node in nodes:
+            try:
+                if await self._redis.ping(target_nodes=node):
+                    return True
+            except (RedisError, OSError):
+                continue
+        return False
 
     async def close(self) -> None:
         await self._redis.aclose()

@@ -98,7 +98,7 @@ def _results() -> dict[str, Any]:
     def row(fps: float, redis: bool) -> dict[str, Any]:
         r = {"cpu_ms": 0.1, "main_thread_cpu_ms": 0.07, "round_trips": 2.0, "commands": 20.0,
              "net_in_bytes": 2_000.0, "net_out_bytes": 20_000.0, "aof_bytes": 3_000.0,
-             "calls": {"evalsha": 2.0, "rpush": 1.0}}  # fmt: skip
+             "calls": {"evalsha": 1.0, "hgetall": 1.0, "hset": 1.0}}  # fmt: skip
         return {
             "throughput_fps": fps,
             "errors": {},
@@ -109,8 +109,8 @@ def _results() -> dict[str, Any]:
 
     memory = {"sessions": 200, "stored": 200, "frames_per_session": 10, "detections_per_frame": 10,
               "statuses": {"200": 2000}, "used_memory_growth_mb": 6.25, "bytes_per_session": 32768,
-              "frames_key_bytes": 30_000, "meta_key_bytes": 300, "record_bytes": 2_900,
-              "list_length": 10, "shared_bytes_per_session": 120}  # fmt: skip
+              "session_key_bytes": 30_000, "record_bytes": 2_600, "embedding_bytes": 256,
+              "ring_frames": 10, "index_bytes_per_session": 40}  # fmt: skip
     return {
         "machine": "x86_64, 2 cores",
         "date": "2026-12-17",
@@ -129,7 +129,8 @@ def test_markdown_holds_the_computed_model() -> None:
     assert "**143** (286 cores)" in text  # replicas by CPU, from the figures above
     assert "**10.0 cores**" in text  # Redis CPU
     assert "**10** (CPU 10, memory 1)" in text  # shards
-    assert "one slot, on one node" in text  # the hash-tag caveat is stated
+    assert "{<tenant>/<session>}" in text  # the per-session hash tag is stated
+    assert "ring of 10 frames" in text and "32.0 KB a session" in text  # the memory run
 
 
 def test_replace_section_keeps_the_rest_of_the_file() -> None:

@@ -7,6 +7,7 @@ Without a ``redis-server`` that can be installed the tests fail (they never skip
 from __future__ import annotations
 
 import asyncio
+import time
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from typing import Any
@@ -14,17 +15,12 @@ from typing import Any
 import pytest
 import redis
 
-from service.errors import (
-    FrameOutOfOrder,
-    SessionCapacityExceeded,
-    StoreUnavailable,
-    TenantQuotaExceeded,
-)
-from service.store.base import SessionState, TenantStore
-from service.store.redis import RedisStore
+from service.errors import FrameOutOfOrder, StoreUnavailable, TenantQuotaExceeded
+from service.store.base import SessionState, StoreLimits, TenantStore
+from service.store.redis import RedisStore, index_key, session_key
 from tests.live_server import free_port
 from tests.redis_server import RedisServer
-from tests.service.helpers import WINDOW, FakeClock, frame_json, random_sequence, record
+from tests.service.helpers import WINDOW, frame_json, random_sequence, record
 
 # A real redis-server for the module.
 pytestmark = pytest.mark.slow
@@ -41,10 +37,21 @@ def server(redis_server: RedisServer) -> RedisServer:
     return redis_server
 
 
+LIMITS = ("ttl_s", "max_sessions_per_tenant", "admission_s")
+
+
 @asynccontextmanager
 async def open_store(url: str, **overrides: Any) -> AsyncIterator[RedisStore]:
-    options: dict[str, Any] = dict(namespace=SHA_A, window=WINDOW, ttl_s=60.0, max_sessions=100)
-    store = RedisStore(url, **{**options, **overrides})
+    """A store on ``url``; ``overrides`` name :class:`StoreLimits` fields or store options."""
+    limits = StoreLimits(
+        **{
+            "ttl_s": 60.0,
+            "max_sessions": 100,
+            **{k: overrides.pop(k) for k in LIMITS & overrides.keys()},
+        }
+    )
+    options: dict[str, Any] = dict(namespace=SHA_A, window=WINDOW)
+    store = RedisStore(url, limits, **{**options, **overrides})
     try:
         yield store
     finally:
@@ -96,7 +103,12 @@ async def test_frames_round_trip_exactly_and_are_trimmed_to_t(server: RedisServe
         assert read is not None
         assert_same(read, written)
         assert [f.frame_index for f in read.frames] == [3, 4, 5, 6]
-        assert server.admin().llen(store.prefix + "f:s") == WINDOW  # the list itself, not a view
+        # The ring itself holds T frames, not a view of more: one record and one embedding each.
+        stored = server.admin().hkeys(session_key(SHA_A, "s"))
+        ring = sorted(k.decode() for k in stored if k[:1] in (b"r", b"e"))
+        assert ring == sorted(f"{part}{i}" for part in "re" for i in range(WINDOW))
+        keys = sorted(k.decode() for k in server.admin().keys("*"))
+        assert keys == sorted([session_key(SHA_A, "s"), index_key(SHA_A, "")])  # nothing shared
         assert await store.count() == 1
 
 
@@ -123,8 +135,8 @@ async def test_the_same_frame_raced_from_many_processes_is_accepted_once(
     async with open_store(server.url) as first:
         for k in range(existing):
             await post(first, "s", k)
-    stores = [RedisStore(server.url, namespace=SHA_A, window=WINDOW, ttl_s=60.0, max_sessions=9)
-              for _ in range(8)]  # fmt: skip
+    limits = StoreLimits(ttl_s=60.0, max_sessions=9)
+    stores = [RedisStore(server.url, limits, namespace=SHA_A, window=WINDOW) for _ in range(8)]
     try:
         outcomes = await asyncio.gather(
             *(post(s, "s", existing) for s in stores), return_exceptions=True
@@ -140,8 +152,8 @@ async def test_the_same_frame_raced_from_many_processes_is_accepted_once(
         assert state is not None and [f.frame_index for f in state.frames] == list(
             range(existing + 1)
         )
-        # the seven refused reservations were given back: one session, counted once
-        assert await store.count() == 1 and server.admin().zcard(store.prefix + "res") == 0
+        # eight admissions of one session: one session, counted once
+        assert await store.count() == 1 and await store.tenant_count("") == 1
 
 
 # ---------------------------------------------------------------------- tenants, TTL, capacity
@@ -169,75 +181,120 @@ async def test_a_tenant_at_its_quota_is_refused_before_any_eviction(server: Redi
 
 
 @pytest.mark.anyio
-async def test_idle_sessions_expire_and_each_eviction_is_counted_once(server: RedisServer) -> None:
-    evicted: list[str] = []
-    async with open_store(server.url, ttl_s=0.3, on_evict=evicted.append) as store:
-        await post(store, "swept", 0)
-        await post(store, "read", 0)
+async def test_idle_sessions_expire_whole_and_leave_their_tenants_quota(
+    server: RedisServer,
+) -> None:
+    async with open_store(
+        server.url, ttl_s=0.3, max_sessions_per_tenant=1, admission_s=0.1
+    ) as store:
+        one = TenantStore(store, "one")
+        await post(one, "s", 0)
+        assert await store.tenant_count("one") == 1
         await asyncio.sleep(0.6)
-        assert not server.admin().exists(store.prefix + "m:read")  # PEXPIRE removed the data
-        assert await store.get("read") is None
-        assert evicted == ["ttl"]
-        assert await store.sweep() == 1
-        assert await store.sweep() == 0
-        assert evicted == ["ttl", "ttl"] and await store.count() == 0
+        assert not server.admin().exists(session_key(SHA_A, "one/s"))  # PEXPIRE removed it all
+        assert await one.get("s") is None
+        assert await store.count() == 0 and await store.sweep() == 0  # Redis swept it itself
+        assert await store.tenant_count("one") == 0
+        await post(one, "t", 0)  # the quota's slot is free again
 
 
 @pytest.mark.anyio
-async def test_capacity_evicts_the_least_recently_posted_idle_session(server: RedisServer) -> None:
-    clock, evicted = FakeClock(), []
-    options = dict(max_sessions=2, min_idle_s=5.0, clock=clock, on_evict=evicted.append)
-    async with open_store(server.url, **options) as store:
-        await post(store, "a", 0)
-        clock.advance(1)
-        await post(store, "b", 0)
-        clock.advance(1)
-        await post(store, "a", 1)  # a is used again, b is not
-        with pytest.raises(SessionCapacityExceeded):  # both posted within min_idle_s
-            await post(store, "c", 0)
-        clock.advance(6)
-        await post(store, "c", 0)
-        assert evicted == ["capacity"]
-        assert await store.get("b") is None
-        assert await store.get("a") is not None and await store.get("c") is not None
+async def test_an_admission_given_back_or_abandoned_frees_its_quota_slot(
+    server: RedisServer,
+) -> None:
+    async with open_store(server.url, max_sessions_per_tenant=1, admission_s=0.3) as store:
+        await store.reserve("a/x")
+        with pytest.raises(TenantQuotaExceeded):
+            await store.reserve("a/y")
+        await store.release("a/x")  # its first frame failed
+        await store.reserve("a/y")
+        assert await store.delete("a/y") is False  # admitted, never stored
+        await store.reserve("a/z")  # a request that died before its first frame was stored
+        with pytest.raises(TenantQuotaExceeded):
+            await store.reserve("a/w")
+        await asyncio.sleep(0.5)  # past the admission time
+        await store.reserve("a/w")
+        assert await store.tenant_count("a") == 1
 
 
 @pytest.mark.anyio
-async def test_the_byte_budget_evicts_idle_sessions(server: RedisServer) -> None:
-    clock, evicted = FakeClock(), []
-    one = _session_bytes(frames=2)
-    options = dict(max_bytes=one * 2, clock=clock, on_evict=evicted.append)
-    async with open_store(server.url, **options) as store:
-        await post(store, "a", 0)
-        await post(store, "a", 1)
-        clock.advance(1)
-        await post(store, "b", 0)
-        await post(store, "b", 1)
-        assert evicted == []
-        clock.advance(1)
-        await post(store, "b", 2)  # b grows past the budget: the idle a goes
-        assert evicted == ["capacity"] and await store.get("a") is None
-        assert int(server.admin().get(store.prefix + "total")) <= one * 2
-
-
-def _session_bytes(frames: int) -> int:
-    state = SessionState.new("x", 0.0)
-    for k in range(frames):
-        state = state.with_frame(
-            record(k), WINDOW, probability=0.5, uncertainty=0.2, uncertain=False, now=0.0
-        )
-    return state.nbytes
+async def test_a_session_posted_past_half_its_ttl_stays_in_its_tenants_index(
+    server: RedisServer,
+) -> None:
+    """The index entry is written again every half TTL of posting, so a long session is never
+    taken for gone (admission_s small, so only the refresh keeps it)."""
+    async with open_store(server.url, ttl_s=0.4, admission_s=0.05) as store:
+        one = TenantStore(store, "one")
+        for k in range(8):  # 1.2 s of posting: three TTLs
+            await post(one, "long", k)
+            await asyncio.sleep(0.15)
+        assert await store.tenant_count("one") == 1
+        assert [key for key, _ in await one.recent("", 10)] == ["long"]
 
 
 @pytest.mark.anyio
-async def test_a_released_reservation_frees_its_slot(server: RedisServer) -> None:
-    async with open_store(server.url, max_sessions=1) as store:
-        await store.reserve("a")
-        with pytest.raises(SessionCapacityExceeded):
-            await store.reserve("b")
-        await store.release("a")
-        await store.reserve("b")
-        assert await store.delete("b") is False  # reserved, never stored
+async def test_a_full_redis_evicts_least_recently_used_sessions_whole(
+    server: RedisServer,
+) -> None:
+    """``maxmemory`` with ``volatile-lru``: Redis evicts sessions (one key each), never a part of
+    one, the least recently used first (its LRU clock ticks once a second, hence the pause), and
+    the next frame of an evicted session starts a new one."""
+    admin = server.admin()
+    try:
+        async with open_store(server.url) as store:
+            before = int(admin.info("memory")["used_memory"])
+            for k in range(200):
+                await post(store, f"old{k}", 0)
+            each = (int(admin.info("memory")["used_memory"]) - before) / 200
+            await asyncio.sleep(2.1)
+            # room for about 100 more sessions: 200 new ones push about 100 out
+            admin.config_set("maxmemory-policy", "volatile-lru")
+            admin.config_set(
+                "maxmemory", str(int(admin.info("memory")["used_memory"] + 100 * each))
+            )
+            for k in range(200):
+                await post(store, f"new{k}", 0)
+            assert int(admin.info("stats")["evicted_keys"]) > 0
+            gone: dict[str, list[int]] = {}
+            for group in ("old", "new"):
+                states = [await store.get(f"{group}{k}") for k in range(200)]
+                for state in states:  # whole, or gone: never a frame missing
+                    assert state is None or [f.frame_index for f in state.frames] == [0]
+                gone[group] = [k for k, state in enumerate(states) if state is None]
+            assert len(gone["old"]) > 5 * len(gone["new"]), gone
+            again = await post(store, f"old{gone['old'][0]}", 1)  # an evicted one starts anew
+            assert [f.frame_index for f in again.frames] == [1]
+    finally:
+        admin.config_set("maxmemory", "0")
+        admin.config_set("maxmemory-policy", "noeviction")
+
+
+# ---------------------------------------------------------------------- replicas (WAIT)
+@pytest.mark.anyio
+async def test_a_frame_is_acknowledged_only_once_the_replicas_asked_for_hold_it(
+    server: RedisServer,
+) -> None:
+    async with open_store(server.url, replicas=1, wait_ms=1000) as store:
+        with pytest.raises(StoreUnavailable, match="reached 0 of the 1 Redis replicas"):
+            await post(store, "s", 0)  # no replica: stored on the master, not acknowledged
+        with pytest.raises(StoreUnavailable):  # the retry's 409 would acknowledge it: not yet
+            await post(store, "s", 0)
+        assert server.admin().hget(session_key(SHA_A, "s"), "last") == b"0"
+        replica = RedisServer(server.binary)
+        replica.start()
+        try:
+            replica.admin().replicaof("127.0.0.1", server.port)
+            deadline = time.monotonic() + 20  # the full sync of a tiny data set
+            while replica.admin().info("replication")["master_link_status"] != "up":
+                assert time.monotonic() < deadline, "the replica never synced"
+                await asyncio.sleep(0.05)
+            with pytest.raises(FrameOutOfOrder) as retried:  # confirmed: the 409 acknowledges it
+                await post(store, "s", 0)
+            assert retried.value.extensions["last_frame_index"] == 0
+            await post(store, "s", 1)
+            assert replica.admin().hget(session_key(SHA_A, "s"), "last") == b"1"
+        finally:
+            replica.stop()
 
 
 # ---------------------------------------------------------------------- checkpoint namespace
@@ -262,7 +319,7 @@ async def test_a_record_the_store_cannot_read_is_refused_and_can_be_deleted(
 ) -> None:
     async with open_store(server.url) as store:
         await post(store, "s", 0)
-        server.admin().rpush(store.prefix + "f:s", b"not a frame record")
+        server.admin().hset(session_key(SHA_A, "s"), "r0", b"not a frame record")
         with pytest.raises(StoreUnavailable, match="cannot be read"):
             await store.get("s")
         assert await store.delete("s")
@@ -285,19 +342,21 @@ async def test_a_frame_of_a_live_session_costs_two_round_trips(server: RedisServ
 
         store._redis.execute_command = counting  # type: ignore[method-assign]
         admin = server.admin()
-        before = _evalsha_calls(admin)
+        before = _calls(admin)
         frames = 10
         for k in range(2, 2 + frames):
             await post(store, "s", k)
-        assert sent == ["EVALSHA"] * (2 * frames)
-        assert _evalsha_calls(admin) - before == 2 * frames
+        assert sent == ["HGETALL", "EVALSHA"] * frames
+        assert _calls(admin) - before == 2 * frames
         sent.clear()
         await post(store, "new", 0)  # a new session's first frame adds its admission
-        assert sent == ["EVALSHA"] * 3
+        assert sent == ["HGETALL", "EVALSHA", "EVALSHA"]
 
 
-def _evalsha_calls(admin: redis.Redis) -> int:
-    return int(admin.info("commandstats").get("cmdstat_evalsha", {}).get("calls", 0))
+def _calls(admin: redis.Redis) -> int:
+    """The HGETALL and EVALSHA commands the server executed (scripts' inner ones not counted)."""
+    stats = admin.info("commandstats")
+    return sum(int(stats.get(f"cmdstat_{c}", {}).get("calls", 0)) for c in ("hgetall", "evalsha"))
 
 
 # ---------------------------------------------------------------------- faults
@@ -309,8 +368,10 @@ async def test_an_unreachable_redis_is_store_unavailable(server: RedisServer) ->
             lambda: store.get("s"),
             lambda: store.reserve("s"),
             lambda: store.delete("s"),
-            lambda: store.sweep(),
+            lambda: store.release("s"),
             lambda: store.count(),
+            lambda: store.tenant_count("t"),
+            lambda: store.recent("t/", 10),
         ):
             with pytest.raises(StoreUnavailable) as refused:
                 await call()
@@ -378,8 +439,8 @@ def test_frame_indices_up_to_2_63_compare_exactly_on_both_stores(
     shared = big_index_answers(make_client(session_store=server.url))
     assert memory == expected
     assert shared == expected
-    meta = server.admin().keys("*m:default/big")
-    assert server.admin().hget(meta[0], "last") == str(2**63 - 1).encode()  # digits, no exponent
+    (stored,) = server.admin().keys("*{default/big}")
+    assert server.admin().hget(stored, "last") == str(2**63 - 1).encode()  # digits, no exponent
 
 
 @pytest.mark.anyio

@@ -13,6 +13,7 @@ from service.auth import KeyConfigError, Tenants
 from service.errors import TenantQuotaExceeded
 from service.main import create_app
 from service.settings import Settings
+from service.store.base import StoreLimits
 from service.store.memory import MemoryStore
 from tests.service.helpers import FakeClock, Gate, frame, running, sample, until
 
@@ -318,7 +319,9 @@ async def test_the_per_tenant_count_follows_every_way_in_and_out() -> None:
     from service.store.base import SessionState, TenantStore
 
     clock = FakeClock()
-    store = MemoryStore(ttl_s=10, max_sessions=3, max_sessions_per_tenant=2, clock=clock)
+    store = MemoryStore(
+        StoreLimits(ttl_s=10, max_sessions=3, max_sessions_per_tenant=2), clock=clock
+    )
     one, two = TenantStore(store, "one"), TenantStore(store, "two")
 
     def state(sid: str) -> SessionState:
@@ -342,4 +345,4 @@ async def test_the_per_tenant_count_follows_every_way_in_and_out() -> None:
     assert await store.sweep() == 2  # b and x expire
     assert (await store.tenant_count("one"), await store.tenant_count("two")) == (0, 0)
     with pytest.raises(ValueError, match="max_sessions_per_tenant"):
-        MemoryStore(ttl_s=10, max_sessions=3, max_sessions_per_tenant=0)
+        StoreLimits(ttl_s=10, max_sessions=3, max_sessions_per_tenant=0)

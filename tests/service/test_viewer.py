@@ -22,7 +22,7 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
-from service.store.base import SessionState, TenantStore
+from service.store.base import SessionState, StoreLimits, TenantStore
 from service.store.memory import MemoryStore
 from service.store.redis import RedisStore
 from tests.browser import chromium_page
@@ -97,7 +97,7 @@ def test_predictions_are_what_each_frame_was_answered(client: TestClient) -> Non
 
 
 def test_a_state_keeps_the_answers_of_its_windows_frames() -> None:
-    store = TenantStore(MemoryStore(ttl_s=60.0, max_sessions=10), "t")
+    store = TenantStore(MemoryStore(StoreLimits(ttl_s=60.0, max_sessions=10)), "t")
     state = SessionState.new("s", store.now())
     for k in range(WINDOW + 2):
         state = state.with_frame(
@@ -127,9 +127,8 @@ def test_the_redis_store_keeps_the_answers_and_lists_by_tenant(redis_server: Red
     redis_server.admin().flushall()
 
     async def run() -> tuple[SessionState | None, list[str], list[str], list[str]]:
-        base = RedisStore(
-            redis_server.url, namespace="c" * 64, window=WINDOW, ttl_s=60.0, max_sessions=10
-        )
+        limits = StoreLimits(ttl_s=60.0, max_sessions=10)
+        base = RedisStore(redis_server.url, limits, namespace="c" * 64, window=WINDOW)
         team, other = TenantStore(base, "team"), TenantStore(base, "other")
         try:
             for store, session in ((team, "one"), (other, "theirs"), (team, "two")):
