@@ -17,6 +17,9 @@ FROM ${PYTHON_IMAGE} AS build
 # carries: with it as an extra index pip takes that build and never a CUDA one (the same install
 # as the Makefile's TORCH_INDEX).
 ARG TORCH_INDEX=https://download.pytorch.org/whl/cpu
+# Where pip finds the rest of the lock (pip's default, PyPI); a build that cannot reach PyPI
+# names its own index (tests/deploy/test_image.py offers the host's downloaded wheels).
+ARG PIP_INDEX_URL=https://pypi.org/simple
 ENV PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     PATH=/opt/venv/bin:$PATH

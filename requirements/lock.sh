@@ -14,7 +14,10 @@ for pair in serve:serve,client dev:dev; do
     "$venv/bin/pip" install --quiet $index -e ".[$extras]"
     {
         echo "# Pinned install of the '$extras' set (Makefile). Regenerate: make lock"
-        "$venv/bin/pip" freeze --exclude-editable
+        # --all keeps setuptools, which torch requires at run time; pip is left to the installer.
+        "$venv/bin/pip" freeze --all --exclude pip --exclude-editable
+        # What only an older 3.11 needs, which the freeze leaves out (older_python.py).
+        "$venv/bin/python" requirements/older_python.py
     } > "requirements/$lock.lock"
     rm -rf "$venv"
 done
