@@ -39,7 +39,7 @@ class Engine:
     """
 
     def __init__(self, checkpoint: Checkpoint, settings: Settings, metrics: ServiceMetrics) -> None:
-        self.runner = ModelRunner(checkpoint, eager=settings.eager_model)
+        self.runner = ModelRunner(checkpoint, settings.model_backend)
         self.checkpoint, self.config = checkpoint, checkpoint.config
         self.limits = FrameLimits.from_settings(settings, self.config.anchors)
         drift = DriftMonitor.from_checkpoint(self.runner.reference, metrics, settings)

@@ -131,11 +131,14 @@ class Settings(BaseSettings):
     torch_threads: int = Field(
         1, ge=1, description="torch intra-op threads of the one inference thread"
     )
-    eager_model: bool = Field(
-        False,
-        description="run the eager reference model instead of its inference path (fused "
-        "modules, TorchScript-frozen, equal to eager within 1e-5; `curve_core/model/compiled.py`); "
-        "a checkpoint without one runs eager anyway, with the reason logged",
+    model_backend: Literal["torchscript", "aoti", "fused", "eager"] = Field(
+        "torchscript",
+        description="how the model runs (`curve_core/model/compiled.py`, each equal to the "
+        "eager model within 1e-5): `torchscript`, its inference path scripted and frozen; "
+        "`aoti`, the same compiled by AOTInductor (needs a C++ compiler; the first start "
+        "builds for about a minute, then loads from `~/.cache/curve/aoti`); `fused`, the "
+        "inference path uncompiled; `eager`, the reference model. A checkpoint without an "
+        "inference path, or a build that fails, falls back with the reason logged",
     )
     queue_max_size: int = Field(64, ge=1, description="inference jobs that may wait; beyond: 503")
     request_timeout_s: float = Field(

@@ -7,16 +7,17 @@ reference, each a few microseconds, on tensors of a few hundred elements):
 
 - Linear maps that follow each other without a nonlinearity are multiplied out once, at build
   time: the node encoder's mean head into the relation encoder's source/target layers, the
-  prototype attention's ``W_q`` and keys into the relation mean head (App. B.3's logits are
+  prototype attention's ``W_q`` and keys into one ``R x K`` matrix (App. B.3's logits are
   linear in :math:`\\mu_{ij}`), the calibration into the head's output layer. The relation
-  encoder's three heads (mean, log-variance, attention logits) are one matmul.
+  encoder's two heads (mean, log-variance) are one matmul.
 - Pair tensors are target-major, ``[f, j, i]`` (target ``j``, source ``i``), so the RGCN's
   incoming matrix is a view, not a copy, and the outputs in the reference's source-major layout
   are transposed views.
 - Each RGCN layer's root weight is one more relation, a self-loop: a layer is one matmul and one
   batched matmul.
 - The LSTM runs over the padded window (it is causal, so the valid steps are the packed
-  sequence's) and the last state is read at each sequence's length.
+  sequence's) and the last state is read at each sequence's length; for a compiler it is
+  unrolled into its cell equations.
 - Nothing branches on data, so the same code scripts (TorchScript) and exports
   (``torch.export``) as it is: see :mod:`curve_core.model.compiled`.
 
@@ -153,15 +154,15 @@ class InferenceEncoder(nn.Module):
         self.register_buffer("pair_w", w_mu @ w_st)  # (H_n, 2 H_r)
         self.register_buffer("pair_b", b_mu @ w_st + torch.cat([b_s, torch.zeros_like(b_s)]))
         self.learned_sigma = rel.logvar is not None
-        self.logits_start = 2 * rel.num_relations if self.learned_sigma else rel.num_relations
         self.hidden = w_s.shape[1]
 
     def _fuse_intervention(self, model: CurveModel) -> None:
-        """The relation heads as one matmul: mean, half log-variance, attention logits.
+        """The relation heads as one matmul (mean, half log-variance); the attention as one.
 
         The attention logits :math:`(W_q \\mu_{ij})^\\top (W_k c_k) / \\sqrt{d_a}` are
-        :math:`\\mu_{ij}^\\top M` with :math:`M = W_q^\\top (W_k C^\\top) / \\sqrt{d_a}` fixed,
-        so :math:`h_{ij} W_\\mu^\\top M` is one more block of the mean head.
+        :math:`\\mu_{ij}^\\top M` with :math:`M = W_q^\\top (W_k C^\\top) / \\sqrt{d_a}` fixed
+        (``R x K``). Folding :math:`M` into the mean head as well would save a matmul but
+        multiply a ``H_r``-wide input instead of an ``R``-wide one: more arithmetic per pair.
         """
         rel, intervention, gate = model.relation_encoder, model.intervention, model.gate
         assert rel is not None and model.scorer is not None
@@ -178,10 +179,9 @@ class InferenceEncoder(nn.Module):
             m = intervention.W_q.weight.detach().T @ keys.T  # (R, K)
             if intervention.scaled:
                 m = m / math.sqrt(intervention.attention_dim)
-            blocks_w.append(w_mu @ m)
-            blocks_b.append(b_mu @ m)
+            self.register_buffer("attention_m", m)  # (R, K)
             self.register_buffer("prototypes", intervention.C.detach().clone())  # (K, R)
-        self.register_buffer("heads_w", torch.cat(blocks_w, dim=1))  # (H_r, 2R + K)
+        self.register_buffer("heads_w", torch.cat(blocks_w, dim=1))  # (H_r, 2R)
         self.register_buffer("heads_b", torch.cat(blocks_b))
         self.gate_log = gate is not None and gate.log_input
         if gate is not None:
@@ -230,7 +230,7 @@ class InferenceEncoder(nn.Module):
         source, target = st[:, :, 0], st[:, :, 1]  # (F, N, H_r) each
         pair = (target.unsqueeze(2) + source.unsqueeze(1)).relu_()  # (F, N_j, N_i, H_r)
         heads = torch.addmm(self.heads_b, pair.reshape(f * n * n, -1), self.heads_w)
-        heads = heads.reshape(f, n, n, -1)  # (F, N, N, 2R + K)
+        heads = heads.reshape(f, n, n, -1)  # (F, N, N, 2R)
         r = self.num_relations
         mu = heads[..., :r]  # (F, N, N, R)
         if self.learned_sigma:
@@ -238,13 +238,13 @@ class InferenceEncoder(nn.Module):
         else:
             sigma = torch.ones_like(mu[..., 0])
         if self.intervene:
-            mu = self._intervene(mu, heads[..., self.logits_start :], sigma)
+            mu = self._intervene(mu, sigma)
         score = self._score(mu)  # (F, N, N)
         pairs = self._pairs(node_mask)
         keep, weight = self._prune(score, sigma, pairs)
         return mu, sigma, score, keep, weight
 
-    def _intervene(self, mu: Tensor, logits: Tensor, sigma: Tensor) -> Tensor:
+    def _intervene(self, mu: Tensor, sigma: Tensor) -> Tensor:
         """:math:`\\tilde{\\mu}_{ij} = \\mu_{ij} + \\alpha_{ij} \\sum_k a_{ij,k} c_k`."""
         if self.gated:
             u = sigma.log() if self.gate_log else sigma
@@ -252,6 +252,7 @@ class InferenceEncoder(nn.Module):
             alpha = torch.sigmoid(torch.matmul(hidden, self.gate_w2) + self.gate_b2)  # (..., 1)
         else:  # the ablation without uncertainty: the correction ungated
             alpha = torch.ones_like(sigma).unsqueeze(-1)
+        logits = torch.matmul(mu, self.attention_m)  # (F, N, N, K)
         z_s = torch.matmul(torch.softmax(logits, dim=-1), self.prototypes)  # (F, N, N, R)
         return torch.addcmul(mu, alpha, z_s)
 
@@ -339,13 +340,15 @@ class InferenceTemporal(nn.Module):
 
     Args:
         model (CurveModel): the model whose temporal module, head and density are copied.
+        unrolled (bool, optional): run the LSTM as its cell equations step by step, for a
+            compiled form (default: ``False``: ``nn.LSTM``).
 
     Shapes:
         - input: ``embeddings (B, T, D)``, ``frame_mask (B, T)`` boolean prefix mask
         - output: :data:`TemporalOutputs`
     """
 
-    def __init__(self, model: CurveModel) -> None:
+    def __init__(self, model: CurveModel, unrolled: bool = False) -> None:
         super().__init__()
         c, temporal, head = model.config, model.temporal_module, model.head
         if temporal.lstm.num_layers != 1 or temporal.lstm.bidirectional:
@@ -353,6 +356,13 @@ class InferenceTemporal(nn.Module):
         self.register_buffer("proj_w", _linear(temporal.proj)[0])
         self.register_buffer("proj_b", _linear(temporal.proj)[1])
         self.lstm = copy.deepcopy(temporal.lstm).eval()
+        self.unrolled = unrolled
+        lstm = temporal.lstm
+        self.register_buffer("w_ih", lstm.weight_ih_l0.detach().T.clone())  # (P, 4H)
+        self.register_buffer("w_hh", lstm.weight_hh_l0.detach().T.clone())  # (H, 4H)
+        self.register_buffer("b_lstm", (lstm.bias_ih_l0 + lstm.bias_hh_l0).detach().clone())
+        self.lstm_hidden = lstm.hidden_size
+        self.window = c.window
         self.register_buffer("head_w1", _linear(head.net[0])[0])
         self.register_buffer("head_b1", _linear(head.net[0])[1])
         w_mu, b_mu = _linear(head.mu)  # (H, 2), (2,)
@@ -373,7 +383,7 @@ class InferenceTemporal(nn.Module):
         b, t, _ = embeddings.shape
         flat = embeddings.reshape(b * t, -1)
         projected = torch.addmm(self.proj_b, flat, self.proj_w).relu_().reshape(b, t, -1)
-        steps, _ = self.lstm(projected)  # (B, T, H)
+        steps = self._unrolled_lstm(projected) if self.unrolled else self.lstm(projected)[0]
         lengths = frame_mask.sum(dim=-1)  # (B,)
         index = (lengths - 1).clamp_min(0).view(b, 1, 1).expand(b, 1, steps.shape[-1])
         last = steps.gather(1, index)  # (B, 1, H): the state after each sequence's last frame
@@ -395,6 +405,32 @@ class InferenceTemporal(nn.Module):
             logits_logvar,
             self._shift(embeddings, frame_mask),
         )
+
+    def _unrolled_lstm(self, x: Tensor) -> Tensor:
+        """``nn.LSTM``'s equations step by step, the input gates of all steps in one matmul.
+
+        .. math::
+            (i, f, g, o)_t = W_{ih} x_t + W_{hh} h_{t-1} + b, \\quad
+            c_t = \\sigma(f) c_{t-1} + \\sigma(i) \\tanh(g), \\quad
+            h_t = \\sigma(o) \\tanh(c_t)
+
+        For a compiler, which fuses each step's pointwise work (``nn.LSTM`` on CPU is one
+        oneDNN call whose set-up costs more than the arithmetic at these sizes).
+        """
+        b, t, _ = x.shape
+        k = self.lstm_hidden
+        gates_x = torch.addmm(self.b_lstm, x.reshape(b * t, -1), self.w_ih).reshape(b, t, -1)
+        h = x.new_zeros(b, k)
+        c = x.new_zeros(b, k)
+        steps: list[Tensor] = []
+        for step in range(t):
+            gates = torch.addmm(gates_x[:, step], h, self.w_hh)  # (B, 4H): i, f, g, o
+            i, f = torch.sigmoid(gates[:, :k]), torch.sigmoid(gates[:, k : 2 * k])
+            g, o = torch.tanh(gates[:, 2 * k : 3 * k]), torch.sigmoid(gates[:, 3 * k :])
+            c = f * c + i * g
+            h = o * torch.tanh(c)
+            steps.append(h)
+        return torch.stack(steps, dim=1)  # (B, T, H)
 
     def _shift(self, embeddings: Tensor, frame_mask: Tensor) -> Tensor:
         """The window's mean of ``min_c (g - mu_c)^T P (g - mu_c) / D`` (``model/density.py``)."""

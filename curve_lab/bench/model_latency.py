@@ -12,7 +12,8 @@ adds around it whatever the path (``pad_features`` and the edge blocks); ``runne
 all per frame (divided by ``B``), medians over ``--repeats``. Paths: ``eager`` is the
 reference model under ``torch.inference_mode`` (the service before the inference path), the
 others :class:`~curve_core.model.compiled.InferencePath`'s backends, and ``compile`` is
-``torch.compile`` of the reference (dynamic shapes). Each frame carries the checkpoint's
+``torch.compile`` of the reference (dynamic shapes). ``aoti`` builds its two packages once
+(about a minute; kept in ``~/.cache/curve/aoti``). Each frame carries the checkpoint's
 anchors besides its detections. Without ``--checkpoints`` the model is the default
 configuration with random weights (latency does not depend on the weights' values, but a
 fitted density and a calibration cost their share only in a checkpoint).
@@ -77,7 +78,8 @@ class _Runner:
         else:
             inference = InferencePath(model, path)  # type: ignore[arg-type]
             self.encode, self.temporal = inference.encode_frames, inference.temporal
-            self.label = inference.backend if inference.backend == path else f"{path}>eager"
+            fell = inference.backend != path  # a fallback is shown as "wanted>used"
+            self.label = f"{path}>{inference.backend}" if fell else path
 
     @torch.inference_mode()
     def encode_step(self, x: torch.Tensor, node_mask: torch.Tensor) -> FrameEncoding:
@@ -97,7 +99,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
-    parser.add_argument("--backends", nargs="+", choices=PATHS, default=list(PATHS[:3]))
+    parser.add_argument("--backends", nargs="+", choices=PATHS, default=list(PATHS[:4]))
     parser.add_argument("--objects", nargs="+", type=int, default=[10, 50])
     parser.add_argument("--batches", nargs="+", type=int, default=[1, 8])
     parser.add_argument("--threads", nargs="+", type=int, default=[1, 2])

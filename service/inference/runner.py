@@ -13,7 +13,7 @@ import torch
 from curve_core.batching import pad_features
 from curve_core.checkpoint import Checkpoint
 from curve_core.graph import edge_blocks
-from curve_core.model.compiled import InferencePath
+from curve_core.model.compiled import Backend, InferencePath
 from curve_core.uncertain import UncertainRule
 
 log = logging.getLogger(__name__)
@@ -38,20 +38,20 @@ Job = tuple[Sequence[np.ndarray], np.ndarray]
 class ModelRunner:
     """A loaded checkpoint in eval mode, and what the service needs to know of it.
 
-    The model runs on its inference path (``curve_core.model.compiled``: the fused modules,
-    scripted and frozen, tested equal to the eager model within 1e-5), or on the eager
-    reference where the checkpoint has none (logged) or ``eager`` asks for it.
+    The model runs on its inference path (``curve_core.model.compiled``, tested equal to the
+    eager model within 1e-5), or on the eager reference where the checkpoint has none (logged)
+    or ``backend`` asks for it.
 
     Args:
         checkpoint (Checkpoint): loaded and verified by ``load_checkpoint``.
-        eager (bool, optional): run the eager reference model (``CURVE_EAGER_MODEL``)
-            (default: ``False``).
+        backend (str, optional): ``InferencePath``'s backend (``CURVE_MODEL_BACKEND``)
+            (default: ``"torchscript"``).
     """
 
-    def __init__(self, checkpoint: Checkpoint, eager: bool = False) -> None:
+    def __init__(self, checkpoint: Checkpoint, backend: Backend = "torchscript") -> None:
         self.checkpoint = checkpoint
         self.model = checkpoint.model.eval()
-        self.path = InferencePath(self.model, "eager" if eager else "torchscript")
+        self.path = InferencePath(self.model, backend)
         log.info("model %s runs on the %s path", checkpoint.name, self.path.backend)
         self.config = checkpoint.config
         self.reference: dict[str, Any] | None = checkpoint.meta.get("reference")

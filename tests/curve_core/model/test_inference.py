@@ -13,7 +13,7 @@ from curve_core.checkpoint import load_checkpoint
 from curve_core.config import LEGACY_V1, LEGACY_V2, CurveConfig
 from curve_core.graph import edge_blocks
 from curve_core.model import compiled
-from curve_core.model.compiled import InferencePath, bucket_for, pad_nodes
+from curve_core.model.compiled import InferencePath, pad_nodes, pad_window
 from curve_core.model.curve import CurveModel
 from curve_core.model.inference import InferenceEncoder, unsupported_reason
 from curve_core.model.outputs import FrameEncoding, Prediction
@@ -158,12 +158,12 @@ def test_a_model_in_training_mode_has_no_inference_path() -> None:
 
 
 def test_a_failing_compile_falls_back_one_step_with_its_reason(
-    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
 ) -> None:
     model = CurveModel(tiny_config()).eval()
     monkeypatch.setattr(compiled.shutil, "which", lambda _: None)  # no C++ compiler
     with caplog.at_level(logging.WARNING, logger="curve_core.model.compiled"):
-        path = InferencePath(model, "aoti")
+        path = InferencePath(model, "aoti", cache_dir=tmp_path)
     assert path.backend == "torchscript"
     assert "C++ compiler" in (path.fallback_reason or "") and "C++ compiler" in caplog.text
 
@@ -189,24 +189,39 @@ def test_eager_backend_is_the_reference_itself() -> None:
     )
 
 
-def test_buckets_hold_every_node_count_and_padding_is_invisible() -> None:
-    buckets = (8, 16)
-    assert [bucket_for(n, buckets) for n in (1, 8, 9, 16, 17)] == [8, 8, 16, 16, 17]
-    model = CurveModel(tiny_config()).eval()
+def test_padding_nodes_and_frames_is_invisible() -> None:
+    model = fit_density(CurveModel(tiny_config()).eval())
     path = InferencePath(model, "fused")
     x, mask = batch([5, 3])
+    emb, frame_mask = windows(model, [2, 1])
     with torch.inference_mode():
         padded = path.encode_frames(*pad_nodes(x, mask, 16))
         assert_same_encoding(padded, model.encode_frames(x, mask))
+        longer = path.temporal(*pad_window(emb[:, :2], frame_mask[:, :2], model.config.window))
+        assert_same_prediction(longer, model.temporal(emb[:, :2], frame_mask[:, :2]))
 
 
 @pytest.mark.slow
-def test_aoti_gives_eagers_outputs_in_every_bucket_without_recompiling() -> None:
+def test_aoti_gives_eagers_outputs_for_any_size_and_builds_once(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     model = fit_density(CurveModel(tiny_config()).eval())
-    path = InferencePath(model, "aoti", buckets=(8, 16))
+    path = InferencePath(model, "aoti", cache_dir=tmp_path)
     if path.backend != "aoti":
         pytest.skip(f"AOTInductor unavailable here: {path.fallback_reason}")
-    assert_path_equals_eager(model, path)
+    assert_path_equals_eager(model, path)  # 1 to 14 nodes, windows of 1 to T frames
     with torch.inference_mode():
-        x, mask = batch([20, 3])  # past the largest bucket: the fused modules, unpadded
+        x, mask = batch([40, 3])
         assert_same_encoding(path.encode_frames(x, mask), model.encode_frames(x, mask))
+        emb, frame_mask = windows(model, [2, 1])  # shorter than T: padded to it
+        got = path.temporal(emb[:, :2], frame_mask[:, :2])
+        assert_same_prediction(got, model.temporal(emb[:, :2], frame_mask[:, :2]))
+    assert len(list(tmp_path.glob("*.pt2"))) == 2  # the encoder and the temporal step
+
+    def no_compiler(*_: object, **__: object) -> str:
+        raise AssertionError("compiled again")
+
+    monkeypatch.setattr("torch._inductor.aoti_compile_and_package", no_compiler)
+    again = InferencePath(model, "aoti", cache_dir=tmp_path)
+    assert again.backend == "aoti"
+    assert_path_equals_eager(model, again)

@@ -1,4 +1,4 @@
-"""The runner serves the inference path, equal to eager; CURVE_EAGER_MODEL forces eager."""
+"""The runner serves the inference path, equal to eager; CURVE_MODEL_BACKEND picks it."""
 
 from __future__ import annotations
 
@@ -37,7 +37,7 @@ def test_the_runner_picks_the_inference_path_and_equals_eager(
     path: Path | None, checkpoint_path: Path
 ) -> None:
     checkpoint = load_checkpoint(path or checkpoint_path)
-    fast, eager = ModelRunner(checkpoint), ModelRunner(checkpoint, eager=True)
+    fast, eager = ModelRunner(checkpoint), ModelRunner(checkpoint, "eager")
     assert fast.path.backend == "torchscript" and eager.path.backend == "eager"
     work = jobs(fast)
     for got, want in zip(fast.compute(work), eager.compute(work), strict=True):
@@ -54,8 +54,8 @@ def test_the_runner_picks_the_inference_path_and_equals_eager(
                 np.testing.assert_allclose(a[name], b[name], atol=1e-5)
 
 
-def test_the_eager_model_setting_reaches_the_runner(make_settings) -> None:
-    metrics = ServiceMetrics()
-    assert Engine.load(make_settings(), metrics).runner.path.backend == "torchscript"
-    forced = Engine.load(make_settings(eager_model=True), ServiceMetrics())
-    assert forced.runner.path.backend == "eager"
+def test_the_backend_setting_reaches_the_runner(make_settings) -> None:
+    assert Engine.load(make_settings(), ServiceMetrics()).runner.path.backend == "torchscript"
+    for backend in ("eager", "fused"):
+        engine = Engine.load(make_settings(model_backend=backend), ServiceMetrics())
+        assert engine.runner.path.backend == backend
