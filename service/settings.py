@@ -136,7 +136,7 @@ class Settings(BaseSettings):
         description="how the model runs (`curve_core/model/compiled.py`, each equal to the "
         "eager model within 1e-5): `torchscript`, its inference path scripted and frozen; "
         "`aoti`, the same compiled by AOTInductor (needs a C++ compiler; the first start "
-        "builds for about a minute, then loads from `~/.cache/curve/aoti`); `fused`, the "
+        "builds for tens of seconds, then loads from `~/.cache/curve/aoti`); `fused`, the "
         "inference path uncompiled; `eager`, the reference model. A checkpoint without an "
         "inference path, or a build that fails, falls back with the reason logged",
     )

@@ -261,4 +261,7 @@ def _aoti(
             aoti_compile_and_package(program, package_path=str(partial))
         partial.replace(path)
         log.info("compiled %s", path)
-    return aoti_load_package(str(path))
+    # The package's loader runs on a flat list of tensors; the wrapper's per-call pytree work
+    # (parsing the call spec, flattening) cost 15 µs a call here, as much as a small kernel.
+    loader = aoti_load_package(str(path)).loader
+    return lambda *inputs: tuple(loader.run(list(inputs)))

@@ -179,7 +179,10 @@ class InferenceEncoder(nn.Module):
             m = intervention.W_q.weight.detach().T @ keys.T  # (R, K)
             if intervention.scaled:
                 m = m / math.sqrt(intervention.attention_dim)
-            self.register_buffer("attention_m", m)  # (R, K)
+            # Zero rows against the log-variance block: the logits read the heads' output as
+            # it is, without first copying out its mean half.
+            rows = torch.zeros(len(blocks_w) * rel.num_relations - m.shape[0], m.shape[1])
+            self.register_buffer("attention_m", torch.cat([m, rows]))  # (2R, K), zeros below R
             self.register_buffer("prototypes", intervention.C.detach().clone())  # (K, R)
         self.register_buffer("heads_w", torch.cat(blocks_w, dim=1))  # (H_r, 2R)
         self.register_buffer("heads_b", torch.cat(blocks_b))
@@ -189,13 +192,13 @@ class InferenceEncoder(nn.Module):
             w2, b2 = _linear(gate.net[2])  # (G, 1), (1,)
             self.register_buffer("gate_w1", w1[0])
             self.register_buffer("gate_b1", b1)
-            self.register_buffer("gate_w2", w2)
+            self.register_buffer("gate_w2", w2[:, 0])  # (G,): a dot product, not a matmul
             self.register_buffer("gate_b2", b2)
         w1, b1 = _linear(model.scorer.net[0])
         w2, b2 = _linear(model.scorer.net[2])
         self.register_buffer("score_w1", w1)
         self.register_buffer("score_b1", b1)
-        self.register_buffer("score_w2", w2)
+        self.register_buffer("score_w2", w2[:, 0])  # (S,)
         self.register_buffer("score_b2", b2)
 
     def _fuse_convs(self, model: CurveModel) -> None:
@@ -238,28 +241,28 @@ class InferenceEncoder(nn.Module):
         else:
             sigma = torch.ones_like(mu[..., 0])
         if self.intervene:
-            mu = self._intervene(mu, sigma)
+            mu = self._intervene(mu, heads, sigma)
         score = self._score(mu)  # (F, N, N)
         pairs = self._pairs(node_mask)
         keep, weight = self._prune(score, sigma, pairs)
         return mu, sigma, score, keep, weight
 
-    def _intervene(self, mu: Tensor, sigma: Tensor) -> Tensor:
+    def _intervene(self, mu: Tensor, heads: Tensor, sigma: Tensor) -> Tensor:
         """:math:`\\tilde{\\mu}_{ij} = \\mu_{ij} + \\alpha_{ij} \\sum_k a_{ij,k} c_k`."""
         if self.gated:
             u = sigma.log() if self.gate_log else sigma
             hidden = torch.addcmul(self.gate_b1, u.unsqueeze(-1), self.gate_w1).tanh_()
-            alpha = torch.sigmoid(torch.matmul(hidden, self.gate_w2) + self.gate_b2)  # (..., 1)
+            alpha = torch.sigmoid((hidden * self.gate_w2).sum(-1, keepdim=True) + self.gate_b2)
         else:  # the ablation without uncertainty: the correction ungated
             alpha = torch.ones_like(sigma).unsqueeze(-1)
-        logits = torch.matmul(mu, self.attention_m)  # (F, N, N, K)
+        logits = torch.matmul(heads, self.attention_m)  # (F, N, N, K)
         z_s = torch.matmul(torch.softmax(logits, dim=-1), self.prototypes)  # (F, N, N, R)
         return torch.addcmul(mu, alpha, z_s)
 
     def _score(self, mu: Tensor) -> Tensor:
         """:math:`s_{ij} = f_{score}(\\tilde{\\mu}_{ij})`."""
         hidden = torch.matmul(mu, self.score_w1).add_(self.score_b1).relu_()
-        return torch.sigmoid(torch.matmul(hidden, self.score_w2) + self.score_b2).squeeze(-1)
+        return torch.sigmoid((hidden * self.score_w2).sum(-1) + self.score_b2)  # (F, N, N)
 
     def _pairs(self, node_mask: Tensor) -> Tensor:
         n = node_mask.shape[-1]

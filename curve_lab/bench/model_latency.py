@@ -13,7 +13,7 @@ all per frame (divided by ``B``), medians over ``--repeats``. Paths: ``eager`` i
 reference model under ``torch.inference_mode`` (the service before the inference path), the
 others :class:`~curve_core.model.compiled.InferencePath`'s backends, and ``compile`` is
 ``torch.compile`` of the reference (dynamic shapes). ``aoti`` builds its two packages once
-(about a minute; kept in ``~/.cache/curve/aoti``). Each frame carries the checkpoint's
+(tens of seconds; kept in ``~/.cache/curve/aoti``). Each frame carries the checkpoint's
 anchors besides its detections. Without ``--checkpoints`` the model is the default
 configuration with random weights (latency does not depend on the weights' values, but a
 fitted density and a calibration cost their share only in a checkpoint).
