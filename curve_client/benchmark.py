@@ -63,8 +63,9 @@ def replace_section(current: str | None, section: str, start: str, end: str) -> 
 
 
 @contextmanager
-def server(kind: str, **env: str) -> Iterator[tuple[str, int]]:
-    """Start ``kind`` (``echo``, ``naive`` or ``service``); yield its URL and PID."""
+def server(kind: str, root: Path = ROOT, **env: str) -> Iterator[tuple[str, int]]:
+    """Start ``kind`` (``echo``, ``naive`` or ``service``) from the checkout at ``root`` (another
+    commit's worktree: its code is what runs); yield its URL and PID."""
     port = free_port()
     uvicorn = [sys.executable, "-m", "uvicorn", "--host", "127.0.0.1", "--port", str(port),
                "--log-level", "warning", "--no-access-log"]  # fmt: skip
@@ -82,7 +83,7 @@ def server(kind: str, **env: str) -> Iterator[tuple[str, int]]:
         every_s=0.2,
         grace_s=20,
         env=child_env(CURVE_LOG_LEVEL="warning", **env),
-        cwd=ROOT,
+        cwd=root,
         stdout=subprocess.DEVNULL,
     ) as process:
         yield url, process.pid

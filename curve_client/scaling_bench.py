@@ -57,11 +57,15 @@ CHECKPOINT = ROOT / "weights" / "curve-v2"
 # Where Debian puts daemons, in case PATH lacks them.
 SEARCH_PATH = os.pathsep.join([os.environ.get("PATH", ""), "/usr/sbin", "/sbin"])
 # The commands that are one round trip each from the service (service/store/redis.py): the
-# read of a session (HGETALL), a script (the append, a new session's admission) and a delete
-# (UNLINK, pipelined with its index entry's ZREM). None of them runs inside a script, so each
-# count is the client's. Its other commands (SCAN at a /metrics scrape, PING at a readiness
-# probe, HELLO on a new connection, a ZADD every half TTL of a session) are not per frame.
-ROUND_TRIP_COMMANDS = ("hgetall", "evalsha", "eval", "unlink")
+# read of a frame's window (HMGET), the read of a whole session (HGETALL, the graph endpoint),
+# a script (the append, a new session's admission) and a delete (UNLINK, pipelined with its
+# index entry's ZREM). None of them runs inside a script, so each count is the client's. Its
+# other commands (SCAN at a /metrics scrape, PING at a readiness probe, HELLO on a new
+# connection, a ZADD every half TTL of a session) are not per frame.
+ROUND_TRIP_COMMANDS = ("hmget", "hgetall", "evalsha", "eval", "unlink")
+# What the store before the one-key layout sent: every operation as one script. A --baseline
+# row of such a commit counts its round trips by these.
+SCRIPT_ONLY_COMMANDS = ("evalsha", "eval")
 # Commands this benchmark itself sends between two snapshots (not the service's work).
 OWN_COMMANDS = ("info",)
 GIB = 2**30
@@ -163,9 +167,14 @@ def redis_snapshot(client: redis.Redis) -> dict[str, Any]:
     }
 
 
-def redis_per_frame(before: dict[str, Any], after: dict[str, Any], frames: int) -> dict[str, Any]:
+def redis_per_frame(
+    before: dict[str, Any],
+    after: dict[str, Any],
+    frames: int,
+    round_trip_commands: tuple[str, ...] = ROUND_TRIP_COMMANDS,
+) -> dict[str, Any]:
     """What Redis did per answered frame between two :func:`redis_snapshot` (scripts' inner
-    commands count as commands, each of :data:`ROUND_TRIP_COMMANDS` as one round trip)."""
+    commands count as commands, each of ``round_trip_commands`` as one round trip)."""
     names = set(before["calls"]) | set(after["calls"])
     calls = {n: after["calls"].get(n, 0) - before["calls"].get(n, 0) for n in names}
     calls = {n: c for n, c in calls.items() if c > 0 and n not in OWN_COMMANDS}
@@ -175,7 +184,7 @@ def redis_per_frame(before: dict[str, Any], after: dict[str, Any], frames: int) 
         "main_thread_cpu_ms": round(
             (after["main_thread_cpu_s"] - before["main_thread_cpu_s"]) * 1e3 * per, 4
         ),
-        "round_trips": round(sum(calls.get(n, 0) for n in ROUND_TRIP_COMMANDS) * per, 3),
+        "round_trips": round(sum(calls.get(n, 0) for n in round_trip_commands) * per, 3),
         "commands": round(sum(calls.values()) * per, 3),
         "net_in_bytes": round((after["net_in"] - before["net_in"]) * per, 1),
         "net_out_bytes": round((after["net_out"] - before["net_out"]) * per, 1),
@@ -242,22 +251,30 @@ def wait_idle(pids: list[int], timeout_s: float = 90.0, busy_s: float = 0.05) ->
 
 # ---------------------------------------------------------------------------- measurements
 def closed_loop_row(
-    load: LoadConfig, workers: int, redis_url: str | None, client: redis.Redis | None
+    load: LoadConfig,
+    workers: int,
+    redis_url: str | None,
+    client: redis.Redis | None,
+    root: Path = ROOT,
+    round_trip_commands: tuple[str, ...] = ROUND_TRIP_COMMANDS,
 ) -> dict[str, Any]:
-    """One ``curve serve``, warmed up, under the closed loop; Redis's deltas over the run."""
+    """One ``curve serve`` of the checkout at ``root``, warmed up, under the closed loop;
+    Redis's deltas over the run."""
     env = {"CURVE_WORKERS": str(workers)}
     if redis_url is not None:
         env["CURVE_SESSION_STORE"] = redis_url
     if client is not None:
         client.flushall()
-    with server("service", **env) as (url, pid):
+    with server("service", root, **env) as (url, pid):
         pids = server_pids(pid, workers)
         run(replace(load, url=url, frames=3, prefix="warm"), quiet=True)  # first requests warm up
         wait_idle(pids)
         before = redis_snapshot(client) if client is not None else None
         summary = run(replace(load, url=url), server_pids=pids, quiet=True)
         if client is not None and before is not None:
-            summary["redis"] = redis_per_frame(before, redis_snapshot(client), summary["ok"])
+            summary["redis"] = redis_per_frame(
+                before, redis_snapshot(client), summary["ok"], round_trip_commands
+            )
     summary["server"]["pids"] = len(pids)
     return summary
 
@@ -306,39 +323,54 @@ def _mean(values: list[int]) -> int:
 
 
 def session_memory(
-    client: redis.Redis, redis_url: str, sessions: int, detections: int, samples: int = 20
+    client: redis.Redis,
+    redis_url: str,
+    sessions: int,
+    detections: int,
+    samples: int = 20,
+    root: Path = ROOT,
 ) -> dict[str, Any]:
-    """Redis's memory of ``sessions`` sessions with full windows, posted through the service.
+    """Redis's memory of ``sessions`` sessions with full windows, posted through the service of
+    the checkout at ``root``.
 
     A session is one hash, ``curve:<sha256>:v<layout>:{<tenant>/<session>}`` (its frames a ring
-    of ``r<i>`` records and ``e<i>`` embeddings); its tenant's index is ``...:t:{<tenant>}``."""
-    document = read_checkpoint_json(CHECKPOINT)
-    window, namespace = int(document["config"]["window"]), f"curve:{document['sha256']}:"
+    of ``r<i>`` records and ``e<i>`` embeddings); its tenant's index is ``...:t:{<tenant>}``.
+    ``used_memory`` growth is what any layout is measured by; the per-key figures are this
+    layout's (zero for another one)."""
+    window = int(read_checkpoint_json(CHECKPOINT)["config"]["window"])
     client.flushall()
     env = {"CURVE_SESSION_STORE": redis_url, "CURVE_SESSION_TTL_S": "86400"}
-    with server("service", **env) as (url, _):
+    if root != ROOT:  # a store before the Redis capacity moved to maxmemory bounded sessions
+        env |= {"CURVE_MAX_SESSIONS": str(max(sessions, 10_000)), "CURVE_MAX_SESSION_BYTES": "0"}
+    with server("service", root, **env) as (url, _):
         asyncio.run(_post_windows(url, 1, window, detections, "warm"))  # scripts loaded
         httpx.delete(f"{url}/v1/sessions/warm-0", timeout=10).raise_for_status()
         before = int(client.info("memory")["used_memory"])
         statuses = asyncio.run(_post_windows(url, sessions, window, detections, "mem"))
         after = int(client.info("memory")["used_memory"])
-    keys = [k.decode() for k in client.scan_iter(match=f"{namespace}*{{*/mem-*", count=1000)]
+    growth = {
+        "sessions": sessions,
+        "statuses": dict(statuses),
+        "used_memory_growth_mb": round((after - before) / 2**20, 2),
+        "bytes_per_session": round((after - before) / sessions),
+    }
+    if root != ROOT:  # another commit's layout: its keys are not read here
+        return growth
+    # any checkpoint's namespace: the served one is the server's default
+    keys = [k.decode() for k in client.scan_iter(match="curve:*{*/mem-*", count=1000)]
     sampled = keys[:samples]
     session_b = [client.memory_usage(k, samples=0) or 0 for k in sampled]
     kept = [int(client.hget(k, "n") or 0) for k in sampled]
     record_b = [len(client.hget(k, "r0") or b"") for k in sampled]
     embedding_b = [len(client.hget(k, "e0") or b"") for k in sampled]
-    indexes = [k.decode() for k in client.scan_iter(match=f"{namespace}*t:{{*", count=1000)]
+    indexes = [k.decode() for k in client.scan_iter(match="curve:*:t:{*", count=1000)]
     index_b = sum(client.memory_usage(k, samples=0) or 0 for k in indexes)
     stored = len(keys)
     return {
-        "sessions": sessions,
+        **growth,
         "stored": stored,
         "frames_per_session": window,
         "detections_per_frame": detections,
-        "statuses": dict(statuses),
-        "used_memory_growth_mb": round((after - before) / 2**20, 2),
-        "bytes_per_session": round((after - before) / sessions),
         "session_key_bytes": _mean(session_b),
         "record_bytes": _mean(record_b),
         "embedding_bytes": _mean(embedding_b),
@@ -448,6 +480,46 @@ def _statuses(statuses: dict[str, int]) -> str:
     return ", ".join(f"{n:,} x {code}" for code, n in sorted(statuses.items()))
 
 
+# Issue 20's targets for a frame's Redis work, and for a session's memory.
+TARGETS = {"round_trips": 2, "commands": 8, "net_out_bytes": 3072, "cpu_ms": 0.05, "kb": 12}
+
+
+def _before_after(results: dict[str, Any]) -> list[str]:
+    """The table of row (b) and its memory run, the ``--baseline`` commit's against this one's."""
+    base = results.get("baseline")
+    if base is None:
+        return []
+    before, after = base["row"]["redis"], results["rows"][OPS_ROW]["redis"]
+    kb = [m["bytes_per_session"] / 1024 for m in (base["memory"], results["memory"])]
+
+    def met(value: float, target: float) -> str:
+        return "yes" if value <= target else "no"
+
+    t = TARGETS
+    rows = [
+        ("Redis round trips", "round_trips", f"<= {t['round_trips']}"),
+        ("Redis commands executed", "commands", f"<= {t['commands']}"),
+        ("bytes sent back", "net_out_bytes", f"<= {t['net_out_bytes']:,}"),
+        ("Redis CPU, ms", "cpu_ms", f"<= {t['cpu_ms']}"),
+    ]
+    lines = [
+        f"Before and after, in this run: row (b) (1 worker, Redis without persistence) and the "
+        f"memory run, served by commit `{base['commit'][:12]}` (before) and by this checkout "
+        f"(after).",
+        "",
+        "| per frame | before | after | target | met |",
+        "|---|---|---|---|---|",
+        *(
+            f"| {label} | {before[key]:g} | {after[key]:g} | {target} | {met(after[key], t[key])} |"
+            for label, key, target in rows
+        ),
+        f"| **per session** (`used_memory` growth) | {kb[0]:.1f} KB | {kb[1]:.1f} KB | "
+        f"<= {t['kb']} KB | {met(kb[1], t['kb'])} |",
+        "",
+    ]
+    return lines
+
+
 def markdown(results: dict[str, Any], command: str) -> str:
     """The section between the markers, every figure from ``results``."""
     rows, load, mem = results["rows"], results["load"], results["memory"]
@@ -486,7 +558,8 @@ def markdown(results: dict[str, Any], command: str) -> str:
         f"(expected {expected:.2f}: the get and the append of every frame, plus an admission "
         f"and a delete per session of {load['frames']} frames; 2 in steady state, target <= 2), "
         f"{ops['commands']} commands executed ({mix}), {ops['net_in_bytes']:.0f} bytes in and "
-        f"{ops['net_out_bytes']:.0f} bytes out (the get returns the whole window), "
+        f"{ops['net_out_bytes']:.0f} bytes out (a frame reads the window's embeddings, not "
+        "its graphs), "
         f"{ops['cpu_ms']} ms of Redis CPU.",
         f"- With `appendfsync always` (row (c)): {rows[MODEL_ROW]['redis']['aof_bytes']:.0f} "
         f"bytes of append-only file per frame, {rows[MODEL_ROW]['redis']['cpu_ms']} ms of Redis "
@@ -501,6 +574,7 @@ def markdown(results: dict[str, Any], command: str) -> str:
         f"binary: service/store/codec.py, and a {mem['embedding_bytes']:,} B embedding); its "
         f"tenant's index {mem['index_bytes_per_session']} B a session.",
         "",
+        *_before_after(results),
         f"### Capacity model: {vehicles} vehicles at {rate} frames/s",
         "",
         f"Computed by `capacity()` in `curve_client/scaling_bench.py` from the figures above "
@@ -564,6 +638,28 @@ def markdown(results: dict[str, Any], command: str) -> str:
     return "\n".join(lines)
 
 
+@contextmanager
+def worktree(ref: str) -> Iterator[tuple[Path, str]]:
+    """A detached ``git worktree`` of ``ref`` in a temporary folder; yield it and the commit."""
+    commit = subprocess.run(
+        ["git", "rev-parse", "--verify", f"{ref}^{{commit}}"],
+        cwd=ROOT, capture_output=True, text=True, check=True,
+    ).stdout.strip()  # fmt: skip
+    with tempfile.TemporaryDirectory(prefix="curve-baseline-") as parent:
+        path = Path(parent) / "tree"
+        subprocess.run(
+            ["git", "worktree", "add", "--detach", str(path), commit],
+            cwd=ROOT, capture_output=True, text=True, check=True,
+        )  # fmt: skip
+        try:
+            yield path, commit
+        finally:
+            subprocess.run(
+                ["git", "worktree", "remove", "--force", str(path)],
+                cwd=ROOT, capture_output=True, text=True, check=False,
+            )  # fmt: skip
+
+
 # ---------------------------------------------------------------------------- main
 def _print_row(name: str, s: dict[str, Any]) -> None:
     lat, srv, r = s["latency_ms"], s["server"], s.get("redis")
@@ -596,6 +692,18 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="sessions of the memory run (default 2000; --quick 200)",
     )
+    parser.add_argument(
+        "--baseline",
+        default=None,
+        help="a commit whose service runs row (b) and the memory run too, in a git worktree: "
+        "the before of a before/after table",
+    )
+    parser.add_argument(
+        "--baseline-round-trips",
+        default=",".join(SCRIPT_ONLY_COMMANDS),
+        help="the commands that are one round trip each in the baseline's store (default: "
+        "its scripts, what the store before the one-key layout sent)",
+    )
     args = parser.parse_args(argv)
     load = LoadConfig(sessions=64, frames=20, detections=10, processes=2)
     memory_sessions = args.memory_sessions or 2000
@@ -620,12 +728,24 @@ def main(argv: list[str] | None = None) -> int:
         _say(f"Redis memory of {memory_sessions} sessions with full windows")
         results["memory"] = session_memory(plain[1], plain[0], memory_sessions, load.detections)
         _say(f"  {json.dumps({k: v for k, v in results['memory'].items()})}")
+        if args.baseline is not None:
+            with worktree(args.baseline) as (root, commit):
+                _say(f"baseline {commit[:12]}: closed loop (b) and the memory run")
+                round_trips = tuple(args.baseline_round_trips.split(","))
+                row = closed_loop_row(load, 1, plain[0], plain[1], root, round_trips)
+                _print_row("redis_base", row)
+                memory = session_memory(
+                    plain[1], plain[0], memory_sessions, load.detections, root=root
+                )
+                results["baseline"] = {"commit": commit, "row": row, "memory": memory}
     results["measured"] = asdict(measured(results))
     results["capacity"] = capacity(measured(results), Target())
     _say(f"capacity: {json.dumps({k: round(v, 3) for k, v in results['capacity'].items()})}")
     command = "python -m curve_client.scaling_bench" + (" --quick" if args.quick else "")
     if args.memory_sessions:
         command += f" --memory-sessions {args.memory_sessions}"
+    if args.baseline:
+        command += f" --baseline {args.baseline}"
     publish(markdown(results, command), results, args.out, args.json, (START, END))
     return 0
 

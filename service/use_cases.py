@@ -97,7 +97,7 @@ async def post_frame(
     """
     prepared = engine.prepare(frame)
     async with _deadline(deadline, engine.retry_after_s) as timeout, store.lock(session_id):
-        state = await store.get(session_id)
+        state = await store.get_window(session_id)  # the embeddings, not the graphs
         if state is not None and frame.frame_index <= state.last_frame_index:
             raise FrameOutOfOrder(
                 f"frame_index {frame.frame_index} is not after the session's last frame "

@@ -182,7 +182,9 @@ class SessionStore(abc.ABC):
           :class:`service.errors.TenantQuotaExceeded` for a tenant at its quota before it
           evicts anything, so a tenant at quota never pushes out another tenant's session.
           The check and the admission are one atomic step.
-        - :meth:`put` stores a state whole (a session is never half-written).
+        - :meth:`put` stores a state whole (a session is never half-written); a state from
+          :meth:`get_window` is the stored window plus one frame, and only that frame is
+          written.
     """
 
     @abc.abstractmethod
@@ -190,6 +192,15 @@ class SessionStore(abc.ABC):
 
     @abc.abstractmethod
     async def get(self, session_id: str) -> SessionState | None: ...
+
+    async def get_window(self, session_id: str) -> SessionState | None:
+        """What a new frame of the session needs: the window's embeddings, its frames'
+        ``frame_index`` and the latest prediction (what :meth:`SessionState.history`,
+        :meth:`SessionState.with_frame` and :meth:`put` read). A store that keeps bytes may
+        leave the frames' graphs out (empty ``nodes`` and ``edges``, no timestamp or image size)
+        and the window's ``predictions`` too; :meth:`put` of the state it gives writes its last
+        frame only. This store's own reads cost nothing, so it gives :meth:`get`'s state."""
+        return await self.get(session_id)
 
     @abc.abstractmethod
     async def put(self, state: SessionState) -> None: ...
@@ -252,6 +263,10 @@ class TenantStore(SessionStore):
 
     async def get(self, session_id: str) -> SessionState | None:
         state = await self.store.get(self._key(session_id))
+        return None if state is None else replace(state, session_id=session_id)
+
+    async def get_window(self, session_id: str) -> SessionState | None:
+        state = await self.store.get_window(self._key(session_id))
         return None if state is None else replace(state, session_id=session_id)
 
     async def put(self, state: SessionState) -> None:

@@ -10,10 +10,13 @@ Layout. A session is one hash, ``curve:<checkpoint sha256>:v<layout>.<record for
 (:func:`session_key`), where ``<key>`` is ``<tenant>/<session id>``: the braces make the tenant
 and session the key's hash tag, so each session lands in a slot of its own choosing and a
 Cluster spreads sessions over its masters. The hash holds the latest prediction, ``created_at``,
-``updated_at``, ``last`` (the last accepted ``frame_index``), ``n`` (frames appended so far),
-``predictions`` (the window's answers, JSON) and the window as a ring of T slots: ``r<i>``, the
-frame's record without its embedding (:mod:`service.store.codec`), and ``e<i>``, its embedding
-(``float32``, little-endian). One key a session: Redis expires or evicts a session whole.
+``updated_at``, ``last`` (the last accepted ``frame_index``), ``n`` (frames appended so far)
+and the window as a ring of T slots: ``r<i>``, the frame's record without its embedding
+(:mod:`service.store.codec`), ``e<i>``, its embedding (``float32``, little-endian), ``i<i>``, its
+``frame_index``, and ``p<i>``, what it was answered. One key a session: Redis expires or evicts a
+session whole. A new frame reads only the ``e`` and ``i`` fields and the latest prediction
+(:meth:`RedisStore.get_window`, one ``HMGET``); the graph and session endpoints read the records
+(:meth:`RedisStore.get`, one ``HGETALL``).
 
 Each tenant has an index, ``curve:<sha>:v<layout>.<format>:t:{<tenant>}`` (:func:`index_key`), a
 sorted set of its sessions (the quota and ``GET /v1/sessions``), in the tenant's own slot. Every
@@ -34,9 +37,9 @@ What capacity, quota and eviction mean here:
   of a node when that node is full (its ``evicted_keys`` counts them). ``CURVE_MAX_SESSIONS``,
   ``CURVE_MAX_SESSION_BYTES`` and ``CURVE_SESSION_MIN_IDLE_S`` bound the in-process store only;
   on a Cluster, capacity is per master, and the masters share the sessions by hash slot. A
-  session evicted while its frame was computed is written again whole by the append (the
-  ``missing`` reply; one more round trip, that case only). With ``noeviction``, a full Redis
-  refuses the append: 503 ``store-unavailable``.
+  session evicted (or expired) while its frame was computed is gone: the append starts it again
+  with that frame alone. With ``noeviction``, a full Redis refuses the append: 503
+  ``store-unavailable``.
 - **Quota** (``CURVE_TENANT_MAX_SESSIONS``): the tenant's index counts its sessions, stored or
   being created. The admission script refuses a session beyond the quota atomically in the
   tenant's slot, so concurrent admissions on any replicas cannot overshoot it; at the quota, the
@@ -54,9 +57,10 @@ frames of one session posted at once to two processes are both accepted when the
 order (the later one's prediction then did not see the earlier one's frame); a client posts a
 session's frames one after another, so this needs a misbehaving client, and changes no order.
 
-Round trips per frame of a live session: one ``HGETALL`` (the read) and one script (the
-append, pipelined with its ``WAIT`` when replicas are asked for); a new session's first frame
-adds the admission; every half TTL of a session's life, one ``ZADD`` refreshes its index entry.
+Round trips per frame of a live session: one ``HMGET`` (the window's embeddings) and one
+script (the append, pipelined with its ``WAIT`` when replicas are asked for); a new session's
+first frame adds the admission; every half TTL of a session's life, one ``ZADD`` refreshes its
+index entry.
 
 Durability (``replicas``, ``CURVE_SESSION_STORE_REPLICAS``): with 0, a frame is acknowledged once
 its master applied it; a failover can lose the writes its replica had not received yet
@@ -96,7 +100,6 @@ client's next frame then starts a new one).
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 import time
 from collections.abc import Awaitable, Callable
@@ -111,6 +114,7 @@ from redis.asyncio.retry import Retry
 from redis.backoff import NoBackoff
 from redis.exceptions import AskError, MovedError, NoScriptError, RedisError, TryAgainError
 
+from curve_core.graph import EDGE_DTYPE, NODE_DTYPE
 from service.errors import FrameOutOfOrder, StoreUnavailable, TenantQuotaExceeded
 from service.records import GraphFrame
 from service.store.base import (
@@ -129,8 +133,9 @@ T = TypeVar("T")
 
 CLUSTER_SCHEMES = ("redis+cluster://", "rediss+cluster://")
 SCHEMES = ("redis://", "rediss://", *CLUSTER_SCHEMES)
-# The hash layout (one hash a session, the window a ring of record and embedding fields).
-LAYOUT_VERSION = 2
+# The hash layout (one hash a session, the window a ring of record, embedding, frame index and
+# answer fields).
+LAYOUT_VERSION = 3
 # A redirection (MOVED, ASK, TRYAGAIN) or NOSCRIPT means the script did not run and is resent;
 # this many sends, then 503. A slot moves once per redirection, so two or three suffice.
 _SENDS = 5
@@ -171,16 +176,28 @@ def _text(value: bytes | str) -> str:
     return value.decode() if isinstance(value, bytes) else value
 
 
-def _predictions_text(predictions: tuple[FramePrediction, ...]) -> str:
-    """The window's answers as compact JSON rows ``[frame_index, p, u, uncertain]``."""
-    rows = [[p.frame_index, p.collision_probability, p.uncertainty, int(p.uncertain)]
-            for p in predictions]  # fmt: skip
-    return json.dumps(rows, separators=(",", ":"))
+# What a new frame reads besides the ring (:meth:`RedisStore.get_window`).
+_WINDOW_META = ("n", "probability", "uncertainty", "uncertain", "created_at", "updated_at")
 
 
-def _predictions(text: str) -> tuple[FramePrediction, ...]:
-    return tuple(
-        FramePrediction(int(k), float(p), float(u), bool(c)) for k, p, u, c in json.loads(text)
+def _prediction(text: str) -> FramePrediction:
+    """A ``p<i>`` field: ``frame_index,probability,uncertainty,uncertain``."""
+    index, probability, uncertainty, uncertain = text.split(",")
+    return FramePrediction(int(index), float(probability), float(uncertainty), uncertain == "1")
+
+
+def _bare_frame(frame_index: int, embedding: bytes) -> GraphFrame:
+    """A window frame as a new frame needs it: its index and embedding, no graph."""
+    if len(embedding) % _EMBEDDING.itemsize:
+        raise CodecError(f"an embedding of {len(embedding)} bytes is not float32 values")
+    return GraphFrame(
+        frame_index=frame_index,
+        timestamp=None,
+        width=0,
+        height=0,
+        nodes=np.zeros(0, NODE_DTYPE),
+        edges=np.zeros(0, EDGE_DTYPE),
+        embedding=np.frombuffer(embedding, _EMBEDDING).astype(np.float32, copy=False),
     )
 
 
@@ -299,32 +316,66 @@ class RedisStore(SessionStore):
         return self._locks.hold(session_id)
 
     # ------------------------------------------------------------------ sessions
+    def _ring(self, n: int) -> list[int]:
+        """The ring slots of the window's frames, oldest first, after ``n`` appends."""
+        kept = min(n, self.window)
+        return [(n - kept + k) % self.window for k in range(kept)]
+
+    def _unreadable(self, session_id: str, exc: Exception) -> StoreUnavailable:
+        log.error("session %r holds a record this store cannot read: %s", session_id, exc)
+        return self._unavailable(
+            "the session's stored frames cannot be read; delete the session to start it again"
+        )
+
     async def get(self, session_id: str) -> SessionState | None:
+        """The whole session: every frame's record (the graph and session endpoints)."""
         raw = await self._call(lambda: self._redis.hgetall(self._session(session_id)))
         if not raw:
             return None
         fields = {_text(k): v for k, v in raw.items()}
         try:
-            n = int(fields["n"])
-            kept = min(n, self.window)
-            ring = [(n - kept + k) % self.window for k in range(kept)]
+            ring = self._ring(int(fields["n"]))
             frames = tuple(_frame(fields[f"r{i}"], fields[f"e{i}"]) for i in ring)
-            meta = {k: _text(fields[k]) for k in ("probability", "uncertainty", "uncertain")}
-            return SessionState(
-                session_id=session_id,
-                frames=frames,
-                collision_probability=float(meta["probability"]),
-                uncertainty=float(meta["uncertainty"]),
-                uncertain=meta["uncertain"] == "1",
-                created_at=float(fields["created_at"]),
-                updated_at=float(fields["updated_at"]),
-                predictions=_predictions(_text(fields.get("predictions", b"[]"))),
-            )
+            predictions = tuple(_prediction(_text(fields[f"p{i}"])) for i in ring)
+            return self._state(session_id, fields, frames, predictions)
         except (CodecError, KeyError, ValueError) as exc:  # written by something else: refused
-            log.error("session %r holds a record this store cannot read: %s", session_id, exc)
-            raise self._unavailable(
-                "the session's stored frames cannot be read; delete the session to start it again"
-            ) from None
+            raise self._unreadable(session_id, exc) from None
+
+    async def get_window(self, session_id: str) -> SessionState | None:
+        """What a new frame needs, one ``HMGET``: the window's embeddings and frame indices and
+        the latest prediction; the frames' graphs are not read (see :class:`SessionStore`)."""
+        ring_fields = [f"{part}{i}" for i in range(self.window) for part in "ei"]
+        names = [*_WINDOW_META, *ring_fields]
+        values = await self._call(lambda: self._redis.hmget(self._session(session_id), names))
+        fields = {k: v for k, v in zip(names, values, strict=True) if v is not None}
+        if not fields:
+            return None
+        try:
+            frames = tuple(
+                _bare_frame(int(fields[f"i{i}"]), fields[f"e{i}"])
+                for i in self._ring(int(fields["n"]))
+            )
+            return self._state(session_id, fields, frames, ())
+        except (CodecError, KeyError, ValueError) as exc:
+            raise self._unreadable(session_id, exc) from None
+
+    @staticmethod
+    def _state(
+        session_id: str,
+        fields: dict[str, Any],
+        frames: tuple[GraphFrame, ...],
+        predictions: tuple[FramePrediction, ...],
+    ) -> SessionState:
+        return SessionState(
+            session_id=session_id,
+            frames=frames,
+            collision_probability=float(fields["probability"]),
+            uncertainty=float(fields["uncertainty"]),
+            uncertain=_text(fields["uncertain"]) == "1",
+            created_at=float(fields["created_at"]),
+            updated_at=float(fields["updated_at"]),
+            predictions=predictions,
+        )
 
     async def put(self, state: SessionState) -> None:
         """Append the state's last frame (the one atomic step; see the module docstring).
@@ -333,9 +384,7 @@ class RedisStore(SessionStore):
             FrameOutOfOrder: another process stored this ``frame_index`` or a later one first.
             StoreUnavailable: Redis failed, or fewer replicas than asked for confirmed the append.
         """
-        reply = await self._append(state, state.frames[-1:])
-        if _text(reply[0]) == "missing":  # evicted while its frame was computed: write it whole
-            reply = await self._append(state, state.frames)
+        reply = await self._append(state)
         if _text(reply[0]) == "order":
             last = int(reply[1])
             raise FrameOutOfOrder(
@@ -346,12 +395,13 @@ class RedisStore(SessionStore):
         if int(reply[1]):  # the index entry is half a TTL old, or the session was written again
             await self._reindex(state.session_id)
 
-    async def _append(self, state: SessionState, frames: tuple[GraphFrame, ...]) -> Any:
+    async def _append(self, state: SessionState) -> Any:
+        record, embedding = _frame_fields(state.frames[-1])
         keys, argv = APPEND.bind(
             {"session": self._session(state.session_id)},
             {
                 "frame_index": str(state.last_frame_index),  # canonical decimal text
-                "window_frames": len(state.frames),
+                "continues": int(len(state.frames) > 1),
                 "capacity": self.window,
                 "ttl_ms": self._ttl_ms(),
                 "probability": repr(state.collision_probability),
@@ -359,10 +409,10 @@ class RedisStore(SessionStore):
                 "uncertain": int(state.uncertain),
                 "created_at": repr(state.created_at),
                 "updated_at": repr(state.updated_at),
-                "predictions": _predictions_text(state.predictions),
                 "reindex_before": repr(state.updated_at - self.limits.ttl_s / 2),
+                "record": record,
+                "embedding": embedding,
             },
-            rest=(part for f in frames for part in _frame_fields(f)),
         )
         if not self.replicas:
             return await self._call(lambda: self._eval(APPEND, keys, argv), detail=_APPEND_UNKNOWN)

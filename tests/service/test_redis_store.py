@@ -10,6 +10,7 @@ import asyncio
 import time
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
+from dataclasses import replace
 from typing import Any
 
 import pytest
@@ -61,7 +62,7 @@ async def open_store(url: str, **overrides: Any) -> AsyncIterator[RedisStore]:
 async def post(store: Any, session_id: str, index: int, probability: float = 0.5) -> SessionState:
     """What the use case does with the store for one frame (the model's part left out)."""
     async with store.lock(session_id):
-        state = await store.get(session_id)
+        state = await store.get_window(session_id)
         if state is None:
             await store.reserve(session_id)
             state = SessionState.new(session_id, store.now())
@@ -101,12 +102,16 @@ async def test_frames_round_trip_exactly_and_are_trimmed_to_t(server: RedisServe
             written = await post(store, "s", k, probability=k / 10)
         read = await store.get("s")
         assert read is not None
-        assert_same(read, written)
+        # every stored record as it was posted (the states the posts built carry only the
+        # embeddings of the frames before the last: what a frame reads)
+        assert_same(read, replace(written, frames=tuple(record(k) for k in range(3, 7))))
         assert [f.frame_index for f in read.frames] == [3, 4, 5, 6]
-        # The ring itself holds T frames, not a view of more: one record and one embedding each.
+        assert [p.frame_index for p in read.predictions] == [3, 4, 5, 6]
+        # The ring itself holds T frames, not a view of more: a record, an embedding, an index
+        # and an answer each.
         stored = server.admin().hkeys(session_key(SHA_A, "s"))
-        ring = sorted(k.decode() for k in stored if k[:1] in (b"r", b"e"))
-        assert ring == sorted(f"{part}{i}" for part in "re" for i in range(WINDOW))
+        ring = sorted(k.decode() for k in stored if k[:1] in b"reip" and k[1:].isdigit())
+        assert ring == sorted(f"{part}{i}" for part in "reip" for i in range(WINDOW))
         keys = sorted(k.decode() for k in server.admin().keys("*"))
         assert keys == sorted([session_key(SHA_A, "s"), index_key(SHA_A, "")])  # nothing shared
         assert await store.count() == 1
@@ -346,17 +351,64 @@ async def test_a_frame_of_a_live_session_costs_two_round_trips(server: RedisServ
         frames = 10
         for k in range(2, 2 + frames):
             await post(store, "s", k)
-        assert sent == ["HGETALL", "EVALSHA"] * frames
+        assert sent == ["HMGET", "EVALSHA"] * frames
         assert _calls(admin) - before == 2 * frames
         sent.clear()
         await post(store, "new", 0)  # a new session's first frame adds its admission
-        assert sent == ["HGETALL", "EVALSHA", "EVALSHA"]
+        assert sent == ["HMGET", "EVALSHA", "EVALSHA"]
 
 
 def _calls(admin: redis.Redis) -> int:
-    """The HGETALL and EVALSHA commands the server executed (scripts' inner ones not counted)."""
+    """The HMGET and EVALSHA commands the server executed (the append script runs no HMGET)."""
     stats = admin.info("commandstats")
-    return sum(int(stats.get(f"cmdstat_{c}", {}).get("calls", 0)) for c in ("hgetall", "evalsha"))
+    return sum(int(stats.get(f"cmdstat_{c}", {}).get("calls", 0)) for c in ("hmget", "evalsha"))
+
+
+@pytest.mark.anyio
+async def test_a_frame_reads_the_windows_embeddings_not_its_graphs(server: RedisServer) -> None:
+    async with open_store(server.url) as store:
+        for k in range(WINDOW + 2):
+            await post(store, "s", k)
+        full, lean = await store.get("s"), await store.get_window("s")
+        assert full is not None and lean is not None
+        assert [f.frame_index for f in lean.frames] == [f.frame_index for f in full.frames]
+        for a, b in zip(lean.frames, full.frames, strict=True):
+            assert a.embedding.tobytes() == b.embedding.tobytes() and len(a.nodes) == 0
+        assert (lean.collision_probability, lean.created_at, lean.updated_at) == (
+            full.collision_probability, full.created_at, full.updated_at
+        )  # fmt: skip
+        assert lean.history(WINDOW).tobytes() == full.history(WINDOW).tobytes()
+        admin, sent_back = server.admin(), []
+        for read in (store.get, store.get_window, None):
+            before = int(admin.info("stats")["total_net_output_bytes"])
+            if read is not None:
+                await read("s")
+            sent_back.append(int(admin.info("stats")["total_net_output_bytes"]) - before)
+        full_b, lean_b = (b - sent_back[2] for b in sent_back[:2])  # less the INFO reply's bytes
+        window_embeddings = WINDOW * full.frames[0].embedding.nbytes
+        assert lean_b < window_embeddings + 400 < full_b, sent_back
+
+
+@pytest.mark.anyio
+async def test_a_session_gone_while_its_frame_computed_starts_again_with_it(
+    server: RedisServer,
+) -> None:
+    async with open_store(server.url, max_sessions_per_tenant=5) as store:
+        one = TenantStore(store, "one")
+        for k in range(3):
+            await post(one, "s", k)
+        state = await one.get_window("s")
+        assert state is not None
+        server.admin().delete(session_key(SHA_A, "one/s"))  # evicted meanwhile
+        server.admin().delete(index_key(SHA_A, "one"))
+        await one.put(
+            state.with_frame(
+                record(3), WINDOW, probability=0.5, uncertainty=0.2, uncertain=False, now=9.0
+            )
+        )
+        again = await one.get("s")
+        assert again is not None and [f.frame_index for f in again.frames] == [3]
+        assert await store.tenant_count("one") == 1  # its index entry written again
 
 
 # ---------------------------------------------------------------------- faults

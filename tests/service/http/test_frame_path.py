@@ -50,7 +50,7 @@ CALLS = [
     "Engine.prepare",
     "FrameLimits.prepare",
     "SessionStore.lock",
-    "SessionStore.get",
+    "SessionStore.get_window",
     "SessionStore.reserve",
     "Engine.infer",
     "InferenceWorker.infer",
@@ -133,7 +133,7 @@ def calls(app: FastAPI, monkeypatch: pytest.MonkeyPatch) -> Iterator[list[str]]:
         (PredictionMonitor, "predicted", "PredictionMonitor.predicted"),
         (SessionState, "with_frame", "SessionState.with_frame"),
         (sessions_router, "frame_graph", "frame_graph"),
-        *((TenantStore, m, f"SessionStore.{m}") for m in ("lock", "get", "reserve", "put")),
+        *((TenantStore, m, f"SessionStore.{m}") for m in ("lock", "get_window", "reserve", "put")),
     ]
     for owner, attribute, name in patched:
         fn = inspect.getattr_static(owner, attribute)
