@@ -59,3 +59,25 @@ def test_the_backend_setting_reaches_the_runner(make_settings) -> None:
     for backend in ("eager", "fused"):
         engine = Engine.load(make_settings(model_backend=backend), ServiceMetrics())
         assert engine.runner.path.backend == backend
+
+
+@pytest.mark.slow
+def test_the_aoti_runner_equals_eager(
+    checkpoint_path: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))  # its packages: built here, not in ~
+    checkpoint = load_checkpoint(checkpoint_path)
+    fast = ModelRunner(checkpoint, "aoti")
+    if fast.path.backend != "aoti":
+        pytest.skip(f"AOTInductor unavailable here: {fast.path.fallback_reason}")
+    assert list((tmp_path / "curve" / "aoti").glob("*.pt2"))
+    work = jobs(fast)  # windows of T, 3 and 1 frames: the short ones padded to T
+    eager = ModelRunner(checkpoint, "eager").compute(work)
+    for got, want in zip(fast.compute(work), eager, strict=True):
+        assert got.probability == pytest.approx(want.probability, abs=1e-5)
+        assert got.uncertainty == pytest.approx(want.uncertainty, abs=1e-5)
+        np.testing.assert_allclose(got.embeddings, want.embeddings, atol=1e-5)
+        for a, b in zip(got.edges, want.edges, strict=True):
+            assert (
+                a[["source", "target", "type"]].tolist() == b[["source", "target", "type"]].tolist()
+            )
