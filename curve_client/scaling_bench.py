@@ -626,7 +626,7 @@ def markdown(results: dict[str, Any], command: str) -> str:
         "window, a smaller append script) moves that line; more service replicas do not.",
         "",
         "The key layout spreads over a Cluster: each session is one hash whose hash tag is "
-        "its tenant and session (`curve:<sha256>:v2.1:{<tenant>/<session>}`), each script "
+        "its tenant and session (`curve:<sha256>:v3.1:{<tenant>/<session>}`), each script "
         "touches one key, passed in `KEYS`, and nothing is shared by all sessions (capacity is "
         "each master's `maxmemory` with `volatile-lru`, the quota a per-tenant index in the "
         'tenant\'s slot: docs/service.md, "Redis"). `tests/service/test_redis_cluster.py` runs '

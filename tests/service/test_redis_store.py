@@ -11,6 +11,7 @@ import time
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -26,6 +27,7 @@ from tests.service.helpers import WINDOW, frame_json, random_sequence, record
 # A real redis-server for the module.
 pytestmark = pytest.mark.slow
 
+ROOT = Path(__file__).resolve().parents[2]
 SHA_A, SHA_B = "a" * 64, "b" * 64
 
 
@@ -114,6 +116,8 @@ async def test_frames_round_trip_exactly_and_are_trimmed_to_t(server: RedisServe
         assert ring == sorted(f"{part}{i}" for part in "reip" for i in range(WINDOW))
         keys = sorted(k.decode() for k in server.admin().keys("*"))
         assert keys == sorted([session_key(SHA_A, "s"), index_key(SHA_A, "")])  # nothing shared
+        documented = session_key("<checkpoint sha256>", "<tenant>/<session>")
+        assert f"`{documented}`" in (ROOT / "docs" / "service.md").read_text()
         assert await store.count() == 1
 
 
