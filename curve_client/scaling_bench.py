@@ -37,7 +37,7 @@ import tempfile
 import time
 from collections import Counter
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -69,6 +69,7 @@ SCRIPT_ONLY_COMMANDS = ("evalsha", "eval")
 # Commands this benchmark itself sends between two snapshots (not the service's work).
 OWN_COMMANDS = ("info",)
 GIB = 2**30
+SPREAD_SESSIONS = 600  # sessions whose keys the Cluster row counts on each master
 
 # The rows: name -> (label, session store, workers, append-only file).
 ROWS = {
@@ -148,14 +149,106 @@ def _pings(client: redis.Redis) -> bool:
         return False
 
 
+@contextmanager
+def redis_cluster(
+    binary: str, masters: int = 3
+) -> Iterator[tuple[str, list[redis.Redis], list[redis.Redis]]]:
+    """A Redis Cluster on loopback: ``masters`` masters with one replica each (no persistence,
+    ``volatile-lru``), made by ``redis-cli --cluster create``; yield its
+    ``redis+cluster://`` URL and a client of each master and of each replica; stop every node by
+    its PID."""
+    cli = shutil.which("redis-cli", path=SEARCH_PATH)
+    if cli is None:
+        raise SystemExit("redis-cli is missing (Debian's redis-tools, installed with redis-server)")
+    nodes = [(free_port(), free_port()) for _ in range(2 * masters)]  # port, cluster bus port
+    clients = [redis.Redis(host="127.0.0.1", port=port) for port, _ in nodes]
+    with tempfile.TemporaryDirectory(prefix="curve-cluster-") as data, ExitStack() as stack:
+        for (port, bus), client in zip(nodes, clients, strict=True):
+            folder = Path(data) / str(port)
+            folder.mkdir()
+            options = {"bind": "127.0.0.1", "port": str(port), "cluster-enabled": "yes",
+                       "cluster-port": str(bus), "cluster-config-file": "nodes.conf",
+                       "dir": str(folder), "save": "", "appendonly": "no", "daemonize": "no",
+                       "maxmemory-policy": "volatile-lru"}  # fmt: skip
+            command = [binary, *(arg for k, v in options.items() for arg in (f"--{k}", v))]
+            stack.enter_context(
+                running(command, lambda c=client: _pings(c), what="redis-server", timeout_s=10,
+                        every_s=0.05, grace_s=20, stdout=subprocess.DEVNULL,
+                        stderr=subprocess.DEVNULL)
+            )  # fmt: skip
+        addresses = [f"127.0.0.1:{port}" for port, _ in nodes]
+        subprocess.run(
+            [cli, "--cluster", "create", *addresses, "--cluster-replicas", "1", "--cluster-yes"],
+            capture_output=True, text=True, check=True, timeout=60,
+        )  # fmt: skip
+        deadline = time.monotonic() + 30
+        while not all(_cluster_ready(c) for c in clients):
+            if time.monotonic() > deadline:
+                raise RuntimeError("the Redis Cluster was not ready within 30 s")
+            time.sleep(0.1)
+        roles = [c.info("replication")["role"] for c in clients]
+        yield (
+            f"redis+cluster://{addresses[0]}",
+            [c for c, role in zip(clients, roles, strict=True) if role == "master"],
+            [c for c, role in zip(clients, roles, strict=True) if role != "master"],
+        )
+        for client in clients:
+            client.close()
+
+
+def _cluster_ready(client: redis.Redis) -> bool:
+    """All 16384 slots served, and a replica's link to its master up."""
+    try:
+        info, replication = client.cluster("info"), client.info("replication")
+    except redis.RedisError:
+        return False
+    link = replication["role"] == "master" or replication.get("master_link_status") == "up"
+    return info.get("cluster_state") == "ok" and int(info["cluster_slots_ok"]) == 16384 and link
+
+
+def cluster_row(
+    load: LoadConfig, url: str, masters: list[redis.Redis], replicas: list[redis.Redis]
+) -> dict[str, Any]:
+    """One ``curve serve`` over the Cluster (every frame confirmed by its master's replica,
+    ``CURVE_SESSION_STORE_REPLICAS=1``) under the closed loop: the masters' summed deltas, the
+    replicas' CPU and each master's share of the sessions."""
+    for master in masters:
+        master.flushall()
+    env = {"CURVE_SESSION_STORE": url, "CURVE_SESSION_STORE_REPLICAS": "1"}
+    with server("service", **env) as (service_url, pid):
+        pids = server_pids(pid, 1)
+        run(replace(load, url=service_url, frames=3, prefix="warm"), quiet=True)
+        wait_idle(pids)
+        before = [redis_snapshot(c) for c in masters + replicas]
+        summary = run(replace(load, url=service_url), server_pids=pids, quiet=True)
+        after = [redis_snapshot(c) for c in masters + replicas]
+        # the spread: first frames of SPREAD_SESSIONS sessions, kept, counted on each master
+        asyncio.run(_post_windows(service_url, SPREAD_SESSIONS, 1, load.detections, "spread"))
+    frames = summary["ok"]
+    per = [redis_per_frame(b, a, frames) for b, a in zip(before, after, strict=True)]
+    on_masters = per[: len(masters)]
+    keys = [sum(1 for _ in c.scan_iter(match="curve:*{*/spread-*", count=1000)) for c in masters]
+    summed = ("cpu_ms", "main_thread_cpu_ms", "command_ms", "round_trips", "commands",
+              "net_in_bytes", "net_out_bytes")  # fmt: skip
+    summary["redis"] = {
+        **{k: round(sum(m[k] for m in on_masters), 4) for k in summed},
+        "replica_cpu_ms": round(sum(r["cpu_ms"] for r in per[len(masters) :]), 4),
+        "master_thread_ms": [m["main_thread_cpu_ms"] for m in on_masters],
+        "sessions_per_master": keys,
+    }
+    summary["server"]["pids"] = len(pids)
+    return summary
+
+
 def redis_snapshot(client: redis.Redis) -> dict[str, Any]:
     """The ``INFO`` counters a delta is taken of."""
     cpu, stats = client.info("cpu"), client.info("stats")
     persistence = client.info("persistence")
-    calls = {
-        name.removeprefix("cmdstat_"): int(v["calls"])
-        for name, v in client.info("commandstats").items()
-    }
+    stats = client.info("commandstats")
+    calls = {name.removeprefix("cmdstat_"): int(v["calls"]) for name, v in stats.items()}
+    # Redis's own time in the commands (their execution, not the event loop, the sockets or
+    # the cluster bus): what grows with the frame rate when fixed costs are amortised.
+    usec = sum(int(v["usec"]) for n, v in stats.items() if n.removeprefix("cmdstat_") != "info")
     return {
         "cpu_s": cpu["used_cpu_user"] + cpu["used_cpu_sys"],
         "main_thread_cpu_s": cpu.get("used_cpu_user_main_thread", cpu["used_cpu_user"])
@@ -164,6 +257,7 @@ def redis_snapshot(client: redis.Redis) -> dict[str, Any]:
         "net_out": int(stats["total_net_output_bytes"]),
         "aof_bytes": int(persistence.get("aof_current_size") or 0),
         "calls": calls,
+        "usec": usec,
     }
 
 
@@ -189,6 +283,7 @@ def redis_per_frame(
         "net_in_bytes": round((after["net_in"] - before["net_in"]) * per, 1),
         "net_out_bytes": round((after["net_out"] - before["net_out"]) * per, 1),
         "aof_bytes": round((after["aof_bytes"] - before["aof_bytes"]) * per, 1),
+        "command_ms": round((after.get("usec", 0) - before.get("usec", 0)) / 1e3 * per, 4),
         "calls": {n: round(c * per, 3) for n, c in sorted(calls.items(), key=lambda kv: -kv[1])},
     }
 
@@ -447,6 +542,49 @@ def capacity(m: Measured, t: Target) -> dict[str, float]:
     }
 
 
+def cluster_capacity(results: dict[str, Any], t: Target) -> dict[str, float]:
+    """Masters (shards) and replicas for ``t`` from the Cluster row: its masters' command-thread
+    CPU per frame, scaled by the busiest master's share of the sessions over the mean share."""
+    r = results["cluster"]["redis"]
+    fps = t.vehicles * t.frames_per_vehicle_s
+    share = r["sessions_per_master"]
+    imbalance = max(share) / (sum(share) / len(share)) if sum(share) else float("nan")
+    thread = fps * r["main_thread_cpu_ms"] / 1e3 * imbalance
+    shards = max(1, _ceil(thread / t.utilisation))
+    return {
+        "imbalance": imbalance,
+        "master_threads": thread,
+        "shards": shards,
+        "replica_cores_each": fps * r["replica_cpu_ms"] / 1e3 / shards,
+    }
+
+
+def _cluster_lines(results: dict[str, Any], t: Target) -> list[str]:
+    if "cluster" not in results:
+        return []
+    row, c = results["cluster"], cluster_capacity(results, t)
+    r, spread = row["redis"], row["redis"]["sessions_per_master"]
+    fps = t.vehicles * t.frames_per_vehicle_s
+    return [
+        f"On a Redis Cluster (3 masters, a replica each, `CURVE_SESSION_STORE_REPLICAS=1`: "
+        f"every frame confirmed by its replica; row (b)'s load, one worker): "
+        f"{row['throughput_fps']} frames/s, {r['main_thread_cpu_ms']} ms of the masters' "
+        f"command threads and {r['replica_cpu_ms']} ms of the replicas' CPU per frame, "
+        f"{r['round_trips']} round trips, {r['commands']} commands, {r['net_out_bytes']:.0f} "
+        f"bytes sent back; {SPREAD_SESSIONS} sessions spread over the masters as "
+        f"{', '.join(map(str, spread))} (busiest {c['imbalance']:.2f}x the mean).",
+        "",
+        "| quantity | rule | value |",
+        "|---|---|---|",
+        f"| **masters (shards)** | {fps:,.0f} x {r['main_thread_cpu_ms']} ms x "
+        f"{c['imbalance']:.2f} spread / {t.utilisation:g} of a command thread | "
+        f"**{c['shards']}** (target <= 8) |",
+        f"| replicas | one a master; each needs {c['replica_cores_each']:.2f} cores "
+        f"({fps:,.0f} x {r['replica_cpu_ms']} ms / {c['shards']}) | {c['shards']} |",
+        "",
+    ]
+
+
 def measured(results: dict[str, Any]) -> Measured:
     """The model's inputs: :data:`MODEL_ROW`, the command mix of :data:`OPS_ROW`, the memory."""
     row, ops = results["rows"][MODEL_ROW], results["rows"][OPS_ROW]["redis"]
@@ -622,9 +760,12 @@ def markdown(results: dict[str, Any], command: str) -> str:
         + ("a cluster" if c["shards"] > 1 else "one instance")
         + f"** ({c['shards']} shard{'s' if c['shards'] > 1 else ''}; "
         + ("CPU" if c["shards_cpu"] >= c["shards_memory"] else "memory")
-        + " decides). Lighter Redis work per frame (a get that returns less than the whole "
-        "window, a smaller append script) moves that line; more service replicas do not.",
+        + " decides): the shards are masters of a Cluster, each with its replica. Lighter Redis "
+        "work per frame moves that line; more service replicas do not. The shard count assumes "
+        "the masters share the sessions evenly, as hash slots spread them (the spread measured "
+        "below).",
         "",
+        *_cluster_lines(results, t),
         "The key layout spreads over a Cluster: each session is one hash whose hash tag is "
         "its tenant and session (`curve:<sha256>:v3.1:{<tenant>/<session>}`), each script "
         "touches one key, passed in `KEYS`, and nothing is shared by all sessions (capacity is "
@@ -672,7 +813,7 @@ def _print_row(name: str, s: dict[str, Any]) -> None:
         line += (
             f"; Redis {r['cpu_ms']} ms CPU, {r['round_trips']} round trips, "
             f"{r['commands']} commands, {r['net_in_bytes']:.0f} B in, "
-            f"{r['net_out_bytes']:.0f} B out, {r['aof_bytes']:.0f} B AOF per frame"
+            f"{r['net_out_bytes']:.0f} B out, {r.get('aof_bytes', 0):.0f} B AOF per frame"
         )
     _say(line)
 
@@ -691,6 +832,12 @@ def main(argv: list[str] | None = None) -> int:
         type=int,
         default=None,
         help="sessions of the memory run (default 2000; --quick 200)",
+    )
+    parser.add_argument(
+        "--cluster",
+        action="store_true",
+        help="also a closed loop over a local Redis Cluster (3 masters, a replica each, every "
+        "frame confirmed by its replica) and the capacity model on its figures",
     )
     parser.add_argument(
         "--baseline",
@@ -728,6 +875,11 @@ def main(argv: list[str] | None = None) -> int:
         _say(f"Redis memory of {memory_sessions} sessions with full windows")
         results["memory"] = session_memory(plain[1], plain[0], memory_sessions, load.detections)
         _say(f"  {json.dumps({k: v for k, v in results['memory'].items()})}")
+        if args.cluster:
+            with redis_cluster(binary) as (url, masters, replicas):
+                _say("closed loop: Redis Cluster")
+                results["cluster"] = cluster_row(load, url, masters, replicas)
+                _print_row("cluster", results["cluster"])
         if args.baseline is not None:
             with worktree(args.baseline) as (root, commit):
                 _say(f"baseline {commit[:12]}: closed loop (b) and the memory run")
@@ -744,6 +896,8 @@ def main(argv: list[str] | None = None) -> int:
     command = "python -m curve_client.scaling_bench" + (" --quick" if args.quick else "")
     if args.memory_sessions:
         command += f" --memory-sessions {args.memory_sessions}"
+    if args.cluster:
+        command += " --cluster"
     if args.baseline:
         command += f" --baseline {args.baseline}"
     publish(markdown(results, command), results, args.out, args.json, (START, END))

@@ -490,10 +490,12 @@ class RedisStore(SessionStore):
 
     async def delete(self, session_id: str) -> bool:
         async def forget() -> bool:
-            pipe = self._redis.pipeline(transaction=False)
-            pipe.unlink(self._session(session_id))
-            pipe.zrem(self._index(session_id), session_id)
-            deleted, _ = await pipe.execute()
+            # Two slots on a Cluster: two commands, sent together (a cluster pipeline merges the
+            # replies of a multi-key command such as UNLINK, so they are not a pipeline here).
+            deleted, _ = await asyncio.gather(
+                self._redis.unlink(self._session(session_id)),
+                self._redis.zrem(self._index(session_id), session_id),
+            )
             return bool(deleted)
 
         return await self._call(forget)

@@ -17,6 +17,7 @@ from curve_client.scaling_bench import (
     Measured,
     Target,
     capacity,
+    cluster_capacity,
     expected_round_trips,
     markdown,
     redis_per_frame,
@@ -145,3 +146,12 @@ def test_replace_section_appends_the_markers_when_absent() -> None:
     new = f"{START}\nfigures\n{END}"
     assert replace_section(current, new, START, END) == current + "\n" + new + "\n"
     assert replace_section(None, new, START, END) == f"# Benchmarks\n\n{new}\n"
+
+
+def test_cluster_shards_scale_the_masters_thread_time_by_the_busiest_share() -> None:
+    cluster = {"redis": {"main_thread_cpu_ms": 0.014, "replica_cpu_ms": 0.01,
+                         "sessions_per_master": [90, 100, 110]}}  # fmt: skip
+    c = cluster_capacity({"cluster": cluster}, Target())
+    assert c["imbalance"] == pytest.approx(1.1)
+    assert c["master_threads"] == pytest.approx(100_000 * 0.014e-3 * 1.1)  # 1.54 threads
+    assert c["shards"] == 3  # 1.54 / 0.7 = 2.2, rounded up

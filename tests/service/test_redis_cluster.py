@@ -148,6 +148,10 @@ def test_sessions_spread_over_every_master(replicas: list[Replica], cluster: Red
     assert max(counts.values()) <= 1.2 * min(counts.values()), counts
     listed = httpx.get(f"{replicas[1].url}/v1/sessions?limit=500", timeout=30).json()["sessions"]
     assert {s["session_id"] for s in listed} >= set(sessions)  # the other replica lists them all
+    gone = f"{replicas[1].url}/v1/sessions/{sessions[0]}"
+    assert httpx.delete(gone, timeout=30).status_code == 204  # its key and its index entry
+    assert httpx.get(gone, timeout=30).status_code == 404
+    assert httpx.delete(gone, timeout=30).status_code == 404
 
 
 # ------------------------------------------------------------------------------ reshard
