@@ -8,6 +8,7 @@ import sys
 import textwrap
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -59,17 +60,23 @@ def test_a_child_that_exits_before_ready_fails_with_its_code_and_log() -> None:
         wait_ready(process, lambda: False, what="child", timeout_s=30, log=lambda: "it said no")
 
 
-def test_a_child_never_ready_fails_in_time_and_running_still_stops_it(tmp_path: Path) -> None:
-    pid_file = tmp_path / "pid"
-    command = python(f"""
-        import os, pathlib, time
-        pathlib.Path({str(pid_file)!r}).write_text(str(os.getpid()))
-        time.sleep(60)
-    """)
-    never = running(command, lambda: False, what="child", timeout_s=5)
-    with pytest.raises(ProcessFailed, match=r"child was not ready within 5 s"), never:
+def test_a_child_never_ready_fails_in_time_and_running_still_stops_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    started: list[subprocess.Popen[bytes]] = []
+    real_popen = subprocess.Popen
+
+    def popen(*args: Any, **kwargs: Any) -> subprocess.Popen[bytes]:
+        started.append(real_popen(*args, **kwargs))
+        return started[-1]
+
+    monkeypatch.setattr(subprocess, "Popen", popen)  # to see the child running() started
+    never = running(python("import time; time.sleep(60)"), lambda: False, what="child",
+                    timeout_s=0.5)  # fmt: skip
+    with pytest.raises(ProcessFailed, match=r"child was not ready within 0.5 s"), never:
         pytest.fail("the block ran without the child being ready")
-    assert not _alive(int(pid_file.read_text()))
+    (child,) = started
+    assert child.returncode == -signal.SIGTERM  # stopped and reaped by running()
 
 
 def test_stop_returns_the_exit_code_and_only_reaps_an_exited_child() -> None:

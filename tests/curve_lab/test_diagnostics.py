@@ -58,6 +58,7 @@ def test_source_test_without_overrides_is_the_benchmark_test_split(protocol: str
         assert torch.equal(data.label, bench.test.label)
 
 
+@pytest.mark.slow  # generates the shifted sets
 def test_shifted_restriction_keeps_only_source_scenarios() -> None:
     from curve_lab.experiments import shifted_test
 
@@ -68,6 +69,7 @@ def test_shifted_restriction_keeps_only_source_scenarios() -> None:
     assert len(sets.shift["shifted_source_conflicts"]) == len(kept)
 
 
+@pytest.mark.slow  # generates the counterfactual sets
 def test_cue_logit_effect_is_the_paired_mean_difference() -> None:
     torch.manual_seed(0)
     model = CurveModel(tiny_config(window=10)).eval()

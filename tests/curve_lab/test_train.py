@@ -78,6 +78,7 @@ def test_on_epoch_sees_every_epoch_and_an_eval_mode_read_leaves_training_unchang
     assert run() == history
 
 
+@pytest.mark.slow  # a short training run per version
 @pytest.mark.parametrize("version", [2, 1])
 def test_a_short_toy_run_shows_the_kl_leaving_the_prior(make_config, version: int) -> None:
     """Config v2: the posteriors' means fall toward the prior, then leave it as the graph path

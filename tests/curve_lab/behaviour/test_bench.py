@@ -33,6 +33,7 @@ def test_the_bench_is_registered() -> None:
     assert BENCHES["behaviour"] == "curve_lab.bench.behaviour"
 
 
+@pytest.mark.slow  # the suite on a checkpoint, in a subprocess
 def test_it_prints_a_row_per_test_and_writes_them(
     tiny_checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -51,6 +52,7 @@ def test_it_prints_a_row_per_test_and_writes_them(
     assert set(rows[0]) == {"name", "family", "metric", "value", "threshold", "bound", "passed"}
 
 
+@pytest.mark.slow  # the suite twice, in subprocesses
 def test_strict_exits_1_exactly_when_a_test_fails(tiny_checkpoint: Path, tmp_path: Path) -> None:
     out = tmp_path / "rows.json"
     assert behaviour.main([str(tiny_checkpoint), "--fast", "--strict", "--json", str(out)]) == 1

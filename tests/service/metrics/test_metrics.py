@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 from fastapi.testclient import TestClient
 from prometheus_client.parser import text_string_to_metric_families
 
@@ -77,6 +78,7 @@ def drift_after(make_client, windows: list) -> tuple[float, float, float]:
     return by_stat["psi"], by_stat["ks"], detected
 
 
+@pytest.mark.slow  # a few hundred frames through the app
 def test_shifted_frames_raise_drift_and_source_frames_do_not(make_client) -> None:
     # The reference is the test checkpoint's own uncertainty on source windows (seed 123).
     psi, ks, detected = drift_after(make_client, domain_windows("source", 7, 200))
