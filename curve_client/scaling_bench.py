@@ -244,11 +244,11 @@ def redis_snapshot(client: redis.Redis) -> dict[str, Any]:
     """The ``INFO`` counters a delta is taken of."""
     cpu, stats = client.info("cpu"), client.info("stats")
     persistence = client.info("persistence")
-    stats = client.info("commandstats")
-    calls = {name.removeprefix("cmdstat_"): int(v["calls"]) for name, v in stats.items()}
+    commandstats = client.info("commandstats")
+    calls = {name.removeprefix("cmdstat_"): int(v["calls"]) for name, v in commandstats.items()}
     # Redis's own time in the commands (their execution, not the event loop, the sockets or
     # the cluster bus): what grows with the frame rate when fixed costs are amortised.
-    usec = sum(int(v["usec"]) for n, v in stats.items() if n.removeprefix("cmdstat_") != "info")
+    usec = sum(int(v["usec"]) for n, v in commandstats.items() if n != "cmdstat_info")
     return {
         "cpu_s": cpu["used_cpu_user"] + cpu["used_cpu_sys"],
         "main_thread_cpu_s": cpu.get("used_cpu_user_main_thread", cpu["used_cpu_user"])
@@ -634,8 +634,11 @@ def _before_after(results: dict[str, Any]) -> list[str]:
         return "yes" if value <= target else "no"
 
     t = TARGETS
+    # The admission and the delete of each session, spread over its frames, are not per frame.
+    once = expected_round_trips(results["load"]["frames"]) - 2
+    steady = [before["round_trips"] - once, after["round_trips"] - once]
     rows = [
-        ("Redis round trips", "round_trips", f"<= {t['round_trips']}"),
+        ("Redis round trips (with each session's admission and delete)", "round_trips", "-"),
         ("Redis commands executed", "commands", f"<= {t['commands']}"),
         ("bytes sent back", "net_out_bytes", f"<= {t['net_out_bytes']:,}"),
         ("Redis CPU, ms", "cpu_ms", f"<= {t['cpu_ms']}"),
@@ -647,8 +650,11 @@ def _before_after(results: dict[str, Any]) -> list[str]:
         "",
         "| per frame | before | after | target | met |",
         "|---|---|---|---|---|",
+        f"| Redis round trips, steady state | {steady[0]:.2f} | {steady[1]:.2f} | "
+        f"<= {t['round_trips']} | {met(round(steady[1], 2), t['round_trips'])} |",
         *(
-            f"| {label} | {before[key]:g} | {after[key]:g} | {target} | {met(after[key], t[key])} |"
+            f"| {label} | {before[key]:g} | {after[key]:g} | {target} | "
+            + (f"{met(after[key], t[key])} |" if target != "-" else "- |")
             for label, key, target in rows
         ),
         f"| **per session** (`used_memory` growth) | {kb[0]:.1f} KB | {kb[1]:.1f} KB | "
@@ -680,8 +686,9 @@ def markdown(results: dict[str, Any], command: str) -> str:
         "client processes (`curve loadtest`), against `curve serve`. Server CPU is the user + "
         "system time of the `curve serve` process and its worker processes over the run; Redis "
         "CPU is `INFO cpu` (`used_cpu_user` + `used_cpu_sys`) over the run; both per answered "
-        "frame. A round trip is one command the service sends: the read (`HGETALL`), a script "
-        "(`EVALSHA`: the append, a new session's admission) or a delete (`UNLINK`).",
+        "frame. A round trip is one command the service sends: the read of a frame's window "
+        "(`HMGET`; `HGETALL` for the graph endpoint), a script (`EVALSHA`: the append, a new "
+        "session's admission) or a delete (`UNLINK`).",
         "",
         "| workers | session store | frames/s | server CPU ms/frame | Redis CPU ms/frame | "
         "Redis round trips/frame | p50 ms | p99 ms | errors |",
@@ -779,6 +786,20 @@ def markdown(results: dict[str, Any], command: str) -> str:
     return "\n".join(lines)
 
 
+def command_of(results: dict[str, Any]) -> str:
+    """The command line that measured ``results``."""
+    command = "python -m curve_client.scaling_bench"
+    if results["load"]["sessions"] == 16:
+        command += " --quick"
+    if results["memory"]["sessions"] not in (200, 2000):
+        command += f" --memory-sessions {results['memory']['sessions']}"
+    if "cluster" in results:
+        command += " --cluster"
+    if "baseline" in results:
+        command += f" --baseline {results['baseline']['commit'][:7]}"
+    return command
+
+
 @contextmanager
 def worktree(ref: str) -> Iterator[tuple[Path, str]]:
     """A detached ``git worktree`` of ``ref`` in a temporary folder; yield it and the commit."""
@@ -834,6 +855,13 @@ def main(argv: list[str] | None = None) -> int:
         help="sessions of the memory run (default 2000; --quick 200)",
     )
     parser.add_argument(
+        "--render",
+        type=Path,
+        default=None,
+        help="write the section again from the raw figures (--json) of an earlier run, measuring "
+        "nothing",
+    )
+    parser.add_argument(
         "--cluster",
         action="store_true",
         help="also a closed loop over a local Redis Cluster (3 masters, a replica each, every "
@@ -852,6 +880,10 @@ def main(argv: list[str] | None = None) -> int:
         "its scripts, what the store before the one-key layout sent)",
     )
     args = parser.parse_args(argv)
+    if args.render is not None:
+        results = json.loads(args.render.read_text())
+        publish(markdown(results, command_of(results)), results, args.out, None, (START, END))
+        return 0
     load = LoadConfig(sessions=64, frames=20, detections=10, processes=2)
     memory_sessions = args.memory_sessions or 2000
     if args.quick:
@@ -893,14 +925,7 @@ def main(argv: list[str] | None = None) -> int:
     results["measured"] = asdict(measured(results))
     results["capacity"] = capacity(measured(results), Target())
     _say(f"capacity: {json.dumps({k: round(v, 3) for k, v in results['capacity'].items()})}")
-    command = "python -m curve_client.scaling_bench" + (" --quick" if args.quick else "")
-    if args.memory_sessions:
-        command += f" --memory-sessions {args.memory_sessions}"
-    if args.cluster:
-        command += " --cluster"
-    if args.baseline:
-        command += f" --baseline {args.baseline}"
-    publish(markdown(results, command), results, args.out, args.json, (START, END))
+    publish(markdown(results, command_of(results)), results, args.out, args.json, (START, END))
     return 0
 
 
