@@ -661,6 +661,25 @@ def _before_after(results: dict[str, Any]) -> list[str]:
         f"<= {t['kb']} KB | {met(kb[1], t['kb'])} |",
         "",
     ]
+    mem = results["memory"]
+    cpu = (after["cpu_ms"], before["cpu_ms"])
+    why = (
+        f"; Redis's own command time (`commandstats` usec) is {after['command_ms']} ms of it, "
+        "the rest its event loop and the sockets of a frame's two round trips at "
+        f"{results['rows'][OPS_ROW]['throughput_fps']} frames/s, which a busier server shares "
+        "over more requests per wake-up"
+        if "command_ms" in after
+        else ""
+    )
+    lines += [
+        f"- Redis CPU per frame fell {1 - cpu[0] / cpu[1]:.0%}, from {cpu[1]} to {cpu[0]} ms{why}.",
+        f"- A session's hash holds {mem['ring_frames']} records of about "
+        f"{mem['record_bytes']:,} B (nodes and edges) and {mem['embedding_bytes']} B "
+        f"embeddings, {mem['ring_frames'] * (mem['record_bytes'] + mem['embedding_bytes']):,} B "
+        "of frame data before Redis's per-field overhead: the per-session target needs a "
+        "smaller record, which no key layout gives.",
+        "",
+    ]
     return lines
 
 

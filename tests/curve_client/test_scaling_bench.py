@@ -155,3 +155,21 @@ def test_cluster_shards_scale_the_masters_thread_time_by_the_busiest_share() -> 
     assert c["imbalance"] == pytest.approx(1.1)
     assert c["master_threads"] == pytest.approx(100_000 * 0.014e-3 * 1.1)  # 1.54 threads
     assert c["shards"] == 3  # 1.54 / 0.7 = 2.2, rounded up
+
+
+def test_the_before_after_table_checks_the_targets_in_steady_state() -> None:
+    results = _results()
+    before = {**results["rows"]["redis"]["redis"], "round_trips": 2.1, "commands": 19.0,
+              "net_out_bytes": 12_000.0, "cpu_ms": 0.23}  # fmt: skip
+    results["rows"]["redis"]["redis"] |= {"round_trips": 2.1, "commands": 7.5,
+                                          "net_out_bytes": 2_100.0, "cpu_ms": 0.15}  # fmt: skip
+    base_memory = {"sessions": 200, "statuses": {}, "used_memory_growth_mb": 4.0,
+                   "bytes_per_session": 20_000}  # fmt: skip
+    results["baseline"] = {"commit": "913439f" + "0" * 33, "row": {"redis": before},
+                           "memory": base_memory}  # fmt: skip
+    text = markdown(results, "python -m curve_client.scaling_bench --baseline 913439f")
+    assert "| Redis round trips, steady state | 2.00 | 2.00 | <= 2 | yes |" in text
+    assert "| Redis commands executed | 19 | 7.5 | <= 8 | yes |" in text
+    assert "| Redis CPU, ms | 0.23 | 0.15 | <= 0.05 | no |" in text
+    assert "| 19.5 KB | 32.0 KB | <= 12 KB | no |" in text
+    assert "fell 35%, from 0.23 to 0.15 ms" in text
