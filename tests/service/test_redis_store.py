@@ -281,7 +281,7 @@ async def test_a_full_redis_evicts_least_recently_used_sessions_whole(
 # ---------------------------------------------------------------------- replicas (WAIT)
 @pytest.mark.anyio
 async def test_a_frame_is_acknowledged_only_once_the_replicas_asked_for_hold_it(
-    server: RedisServer,
+    server: RedisServer, tmp_path: Path
 ) -> None:
     async with open_store(server.url, replicas=1, wait_ms=1000) as store:
         with pytest.raises(StoreUnavailable, match="reached 0 of the 1 Redis replicas"):
@@ -289,7 +289,7 @@ async def test_a_frame_is_acknowledged_only_once_the_replicas_asked_for_hold_it(
         with pytest.raises(StoreUnavailable):  # the retry's 409 would acknowledge it: not yet
             await post(store, "s", 0)
         assert server.admin().hget(session_key(SHA_A, "s"), "last") == b"0"
-        replica = RedisServer(server.binary)
+        replica = RedisServer(server.binary, aof_dir=tmp_path)  # its synced copy lands there
         replica.start()
         try:
             replica.admin().replicaof("127.0.0.1", server.port)
