@@ -30,7 +30,7 @@ from tests.live_server import live_server
 from tests.redis_server import RedisServer
 from tests.service.helpers import WINDOW, FakeClock, frame_json, random_sequence, record
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 SHIPPED = ROOT / "weights" / "curve-v3"
 KEYS = "team=team-key-0123,other=other-key-4567"
 TEAM, OTHER = {"X-API-Key": "team-key-0123"}, {"X-API-Key": "other-key-4567"}
