@@ -581,6 +581,16 @@ def _cluster_lines(results: dict[str, Any], t: Target) -> list[str]:
         f"**{c['shards']}** (target <= 8) |",
         f"| replicas | one a master; each needs {c['replica_cores_each']:.2f} cores "
         f"({fps:,.0f} x {r['replica_cpu_ms']} ms / {c['shards']}) | {c['shards']} |",
+        *(
+            [
+                f"| masters by Redis's command time alone (`commandstats` usec; a lower bound, "
+                f"the event loop and sockets left out) | {fps:,.0f} x {r['command_ms']} ms x "
+                f"{c['imbalance']:.2f} / {t.utilisation:g} | "
+                f"{_ceil(fps * r['command_ms'] / 1e3 * c['imbalance'] / t.utilisation)} |"
+            ]
+            if "command_ms" in r
+            else []
+        ),
         "",
     ]
 
