@@ -8,18 +8,6 @@ import torch
 from torch import Tensor
 
 
-@dataclass(frozen=True)
-class Edge:
-    """One kept, typed edge from ``source`` to ``target`` (node indices, anchors first)."""
-
-    source: int
-    target: int
-    type: int
-    score: float
-    sigma: float
-    weight: float
-
-
 @dataclass
 class FrameEncoding:
     """What :meth:`CurveModel.encode_frames` returns for ``F`` frames of up to ``N`` nodes.
@@ -51,25 +39,6 @@ class FrameEncoding:
     def num_nodes(self) -> Tensor:
         """Real nodes per frame, ``(F,)``."""
         return self.node_mask.sum(dim=-1)
-
-    def edges(self, frame: int) -> list[Edge]:
-        """The kept edges of one frame as plain Python values, ordered by (source, target, type).
-
-        ``Edge.type`` is the reported (argmax) type and ``Edge.weight`` the edge's whole message
-        weight, summed over types (``weight[frame, i, j].sum(-1)``; with one-hot types that is the
-        weight of its one type), as ``curve_core.graph.edge_blocks`` reads it too.
-        """
-        idx = self.relations[frame].nonzero().tolist()  # (E, 3)
-        if not idx:
-            return []
-        src, dst, _ = (torch.tensor(col) for col in zip(*idx, strict=True))
-        score = self.score[frame, src, dst].tolist()
-        sigma = self.sigma[frame, src, dst].tolist()
-        weight = self.weight[frame, src, dst].sum(-1).tolist()  # (E,)
-        return [
-            Edge(int(i), int(j), int(r), s, u, w)
-            for (i, j, r), s, u, w in zip(idx, score, sigma, weight, strict=True)
-        ]
 
     @staticmethod
     def cat(parts: list[FrameEncoding]) -> FrameEncoding:

@@ -7,7 +7,7 @@ import torch
 
 from curve_core.config import LEGACY_V1, CurveConfig
 from curve_core.model.curve import CurveModel
-from curve_core.model.outputs import Edge
+from tests.edges import Edge, frame_edges
 from tests.factories import random_frames, tiny_config
 
 VARIANTS = [
@@ -41,7 +41,7 @@ def test_padded_frame_gives_the_unpadded_result(make_config, overrides: dict) ->
     mask[:, :7] = True
     got = model.encode_frames(padded, mask)
     torch.testing.assert_close(got.embedding, ref.embedding, rtol=1e-5, atol=1e-6)
-    assert_same_edges(got.edges(0), ref.edges(0))
+    assert_same_edges(frame_edges(got, 0), frame_edges(ref, 0))
     assert torch.equal(got.pooled[:, :7], ref.pooled) and not got.pooled[:, 7:].any()
     assert not got.relations[:, 7:].any() and not got.relations[:, :, 7:].any()
 
@@ -152,8 +152,8 @@ def test_outputs_are_typed_and_consistent(make_config, version: int) -> None:
     x, mask = random_frames(3, 7), torch.ones(3, 7, dtype=torch.bool)
     enc = tiny_model.encode_frames(x, mask)
     assert enc.embedding.shape == (3, tiny_model.embedding_dim)
-    assert len(enc.edges(1)) == int(enc.num_edges()[1])
-    for e in enc.edges(1):
+    assert len(frame_edges(enc, 1)) == int(enc.num_edges()[1])
+    for e in frame_edges(enc, 1):
         assert e.source != e.target and 0 <= e.type < tiny_model.config.num_relations
         assert 0 < e.score < 1 and e.sigma > 0 and 0 < e.weight <= 1
     incoming = enc.weight[1].sum(dim=(0, 2))  # per target
@@ -221,11 +221,11 @@ def test_soft_types_spread_the_message_and_report_the_argmax(make_config) -> Non
     assert ((a.weight > 0).sum(-1)[kept] == soft.config.num_relations).all()
     torch.testing.assert_close(a.weight.sum(-1), b.weight.sum(-1))  # same total per edge
     # An edge reports its argmax type and its whole message weight, whatever the typing.
-    assert [(e.source, e.target, e.type) for e in a.edges(0)] == [
-        (e.source, e.target, e.type) for e in b.edges(0)
+    assert [(e.source, e.target, e.type) for e in frame_edges(a, 0)] == [
+        (e.source, e.target, e.type) for e in frame_edges(b, 0)
     ]
-    soft_weights = [e.weight for e in a.edges(0)]
-    assert soft_weights == pytest.approx([e.weight for e in b.edges(0)], rel=1e-5)
+    soft_weights = [e.weight for e in frame_edges(a, 0)]
+    assert soft_weights == pytest.approx([e.weight for e in frame_edges(b, 0)], rel=1e-5)
     one = model_for(make_config, {"edge_typing": "one"})
     assert one.convs[0].num_relations == 1
     assert one.encode_frames(x, mask).relations.shape[-1] == 1

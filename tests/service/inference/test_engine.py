@@ -19,6 +19,7 @@ from service.inference.runner import ModelRunner
 from service.inference.worker import WorkerLimits
 from service.schemas.common import FrameIn
 from service.settings import Settings
+from tests.edges import frame_edges
 from tests.service.helpers import WINDOW, model_outputs, random_sequence
 
 
@@ -83,13 +84,13 @@ def test_prepare_clips_boxes_and_puts_anchors_first(limits: FrameLimits) -> None
 
 
 def test_edge_blocks_equal_the_models_edge_list(runner: ModelRunner, limits: FrameLimits) -> None:
-    """The columnar blocks hold exactly the edges ``FrameEncoding.edges`` lists, per frame."""
+    """The columnar blocks hold exactly the edges ``tests.edges.frame_edges`` lists, per frame."""
     x, mask = pad_features(features(limits, random_sequence(5, 3)))
     encoding = runner.model.encode_frames(x, mask)
     blocks = edge_blocks(encoding)
     assert len(blocks) == 3 and all(b.dtype == EDGE_DTYPE for b in blocks)
     for k, block in enumerate(blocks):
-        listed = encoding.edges(k)
+        listed = frame_edges(encoding, k)
         assert [tuple(r[:3]) for r in block.tolist()] == [
             (e.source, e.target, e.type) for e in listed
         ]

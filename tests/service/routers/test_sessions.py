@@ -11,6 +11,7 @@ from curve_core.batching import pad_features
 from curve_core.checkpoint import load_checkpoint
 from curve_core.features import frame_features
 from service.errors import StoreUnavailable
+from tests.edges import frame_edges
 from tests.service.helpers import WINDOW, domain_windows, frame_json, model_outputs, random_sequence
 
 URL = "/v1/sessions/{}/frames"
@@ -87,7 +88,8 @@ def test_graph_equals_the_models_edges(client: TestClient, checkpoint_path) -> N
     edge_counts, degrees = [], []
     for f, (frame, served) in enumerate(zip(frames, graph["frames"], strict=True)):
         expected = [
-            (e.source, e.target, e.type, e.score, e.sigma, e.weight) for e in encoding.edges(f)
+            (e.source, e.target, e.type, e.score, e.sigma, e.weight)
+            for e in frame_edges(encoding, f)
         ]
         got = [tuple(e.values()) for e in served["edges"]]
         assert [g[:3] for g in got] == [e[:3] for e in expected]
