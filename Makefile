@@ -61,10 +61,12 @@ bench: $(VENV)/.dev
 	$(BIN)/python -m curve_client.benchmark --out BENCHMARKS.md --json .bench.json
 
 # Two workers vs one over a real Redis (loopback, free port, stopped by PID; apt-get installs it if
-# missing): Redis's round trips, CPU and memory per frame and session, and the capacity model for
-# 10,000 vehicles at 10 frames/s; rewrites the scale section of BENCHMARKS.md (about 4 minutes).
+# missing), and a local six-node Redis Cluster: Redis's round trips, CPU and memory per frame and
+# session, and the capacity model for 10,000 vehicles at 10 frames/s; rewrites the scale section
+# of BENCHMARKS.md (about 9 minutes). BASELINE=<commit> adds that commit's store as the before.
 bench-scale: $(VENV)/.dev
-	$(BIN)/python -m curve_client.scaling_bench --out BENCHMARKS.md --json .bench-scale.json
+	$(BIN)/python -m curve_client.scaling_bench --cluster $(if $(BASELINE),--baseline $(BASELINE)) \
+		--out BENCHMARKS.md --json .bench-scale.json
 
 bench-model: $(VENV)/.dev
 	$(BIN)/curve bench model-latency

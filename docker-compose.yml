@@ -55,17 +55,19 @@ services:
   redis:
     image: redis:7.4-alpine
     # AOF, fsynced at every write (appendfsync always): an acknowledged frame survives a restart.
-    # noeviction: Redis never drops a session on its own (the service's byte budget and LRU
-    # decide, and count, evictions); a full Redis answers errors, which the service turns into
-    # 503 store-unavailable.
+    # Capacity is Redis's memory (docs/service.md, "Redis"): at maxmemory Redis evicts the least
+    # recently used session whole (every session key has a TTL, so volatile-lru takes sessions
+    # and nothing else); 512 MB holds about 23,000 full sessions at BENCHMARKS.md's 21.9 KB.
     command:
       - redis-server
       - --appendonly
       - "yes"
       - --appendfsync
       - always
+      - --maxmemory
+      - 512mb
       - --maxmemory-policy
-      - noeviction
+      - volatile-lru
     volumes:
       - redis-data:/data
     healthcheck:

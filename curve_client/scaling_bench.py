@@ -788,7 +788,7 @@ def markdown(results: dict[str, Any], command: str) -> str:
         f"{c['redis_memory_gib']:.2f} GiB / {t.redis_instance_gib:g} GiB) rounded up | "
         f"**{c['shards']}** (CPU {c['shards_cpu']}, memory {c['shards_memory']}) |",
         "",
-        "When Redis Cluster: Redis runs commands on one thread, so one instance serves while its "
+        "When to shard: Redis runs commands on one thread, so one instance serves while its "
         f"command thread needs at most {t.utilisation:g} of a core (headroom for latency, the "
         "AOF fsync and the rewrite); past that, or past the memory of the chosen instance "
         f"({t.redis_instance_gib:g} GiB here), shard the sessions by session key over several "
@@ -806,7 +806,7 @@ def markdown(results: dict[str, Any], command: str) -> str:
         "its tenant and session (`curve:<sha256>:v3.1:{<tenant>/<session>}`), each script "
         "touches one key, passed in `KEYS`, and nothing is shared by all sessions (capacity is "
         "each master's `maxmemory` with `volatile-lru`, the quota a per-tenant index in the "
-        'tenant\'s slot: docs/service.md, "Redis"). `tests/service/test_redis_cluster.py` runs '
+        'tenant\'s slot: docs/service.md, "Redis"). `tests/service/store/test_redis_cluster.py` runs '
         "it on a six-node Cluster.",
         "",
         "Raw figures: `--json`. The machine is shared: compare rows of one run, not runs.",

@@ -81,7 +81,7 @@ spec:
               value: "5"
           resources:
             requests:
-              cpu: "1"        # 70 % of it (the HPA target) = 295 frames/s at 2.375 ms a frame
+              cpu: 850m       # 70 % of it (the HPA target) = 190 frames/s at 3.125 ms a frame
               memory: 512Mi   # 296 MB measured after load, with headroom
             limits:
               cpu: "2"        # bursts (start-up, GC) without CFS throttling at the request

@@ -1,5 +1,5 @@
-# Pods follow CPU: 70 % of the 1-core request on average (about 295 frames/s a pod at the
-# measured 2.375 ms a frame). Needs the resource metrics API (metrics-server).
+# Pods follow CPU: 70 % of the 850m request on average (about 190 frames/s a pod at the
+# measured 3.125 ms a frame). Needs the resource metrics API (metrics-server).
 apiVersion: autoscaling/v2
 kind: HorizontalPodAutoscaler
 metadata:
@@ -13,9 +13,9 @@ spec:
     kind: Deployment
     name: curve-risk
   minReplicas: 3
-  # One Redis instance tops out near 2,717 frames/s (BENCHMARKS.md, capacity model): about 9
-  # pods' worth. More pods need Redis Cluster, which the service does not speak yet.
-  maxReplicas: 10
+  # One Redis instance tops out near 3,254 frames/s (BENCHMARKS.md, capacity model): about 17
+  # pods' worth. Behind a Redis Cluster (redis+cluster://) raise it by that much per master.
+  maxReplicas: 18
   metrics:
     - type: Resource
       resource:

@@ -93,7 +93,7 @@ The client retries the same frame and gets 200 (it had not been stored) or 409
 acknowledgement the 503 lost, confirmed by the replicas as an append is). That an acknowledged
 frame survives a restart of a Redis without replicas is its persistence: with ``appendonly yes``
 and ``appendfsync always`` a write is on disk before its reply is sent
-(``tests/service/test_redis_faults.py``); without persistence a restart loses every session (a
+(``tests/service/store/test_redis_faults.py``); without persistence a restart loses every session (a
 client's next frame then starts a new one).
 """
 

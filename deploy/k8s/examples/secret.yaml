@@ -11,8 +11,8 @@ metadata:
     app.kubernetes.io/name: curve-risk
 type: Opaque
 stringData:
-  # CURVE_SESSION_STORE: one Redis instance (redis:// or rediss://). Redis Cluster is not
-  # supported yet.
+  # CURVE_SESSION_STORE: one Redis instance (redis:// or rediss://) or a Redis Cluster
+  # (redis+cluster:// or rediss+cluster://, any one node; docs/service.md, "Redis").
   session-store: "redis://:REPLACE-WITH-THE-REDIS-PASSWORD@redis.example.internal:6379/0"
   # CURVE_API_KEYS: comma-separated `name=key` entries, one a tenant (the README's settings
   # table, CURVE_API_KEYS); use long random keys, e.g. `openssl rand -hex 32`.

@@ -191,7 +191,7 @@ def test_each_shipped_script_declares_its_keys_and_arguments(name: str) -> None:
 
 def test_the_wheel_ships_every_script() -> None:
     """setuptools packages only the data files ``package-data`` names."""
-    root = Path(__file__).resolve().parents[2]
+    root = Path(__file__).resolve().parents[3]
     shipped = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
     patterns = shipped["package-data"]["service"]
     scripts = sorted((root / "service").glob("store/lua/*.lua"))

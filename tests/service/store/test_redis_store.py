@@ -27,7 +27,7 @@ from tests.service.helpers import WINDOW, frame_json, random_sequence, record
 # A real redis-server for the module.
 pytestmark = pytest.mark.slow
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 SHA_A, SHA_B = "a" * 64, "b" * 64
 
 
