@@ -806,8 +806,8 @@ def markdown(results: dict[str, Any], command: str) -> str:
         "its tenant and session (`curve:<sha256>:v3.1:{<tenant>/<session>}`), each script "
         "touches one key, passed in `KEYS`, and nothing is shared by all sessions (capacity is "
         "each master's `maxmemory` with `volatile-lru`, the quota a per-tenant index in the "
-        'tenant\'s slot: docs/service.md, "Redis"). `tests/service/store/test_redis_cluster.py` runs '
-        "it on a six-node Cluster.",
+        'tenant\'s slot: docs/service.md, "Redis"). '
+        "`tests/service/store/test_redis_cluster.py` runs it on a six-node Cluster.",
         "",
         "Raw figures: `--json`. The machine is shared: compare rows of one run, not runs.",
         END,
