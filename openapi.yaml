@@ -1167,10 +1167,11 @@ components:
             minimum: 0.0
           - type: 'null'
           title: Shift Score
-          description: how far the window's frame embeddings lie from the training distribution (mean
-            squared Mahalanobis distance per dimension; the checkpoint's reference gives its source quantiles,
-            and above its 99th percentile the prediction is uncertain); null for a checkpoint without
-            a shift density. The drift monitor watches it.
+          description: 'how far the window''s frames lie from the training distribution (the mean over
+            its frames of a squared Mahalanobis distance per dimension, on the checkpoint''s shift features:
+            for curve-v3 the node features'' per-frame mean, spread and count; the checkpoint''s reference
+            gives its source quantiles, and above its 99th percentile the prediction is uncertain); null
+            for a checkpoint without a shift density. The drift monitor watches it.'
         uncertain:
           type: boolean
           title: Uncertain
@@ -1232,7 +1233,7 @@ components:
           timestamp: 0.0
         model:
           name: curve
-          version: 3.0.0
+          version: 3.1.0
         session_id: car-42
         shift_score: 0.82
         uncertain: false
@@ -1559,10 +1560,11 @@ components:
             minimum: 0.0
           - type: 'null'
           title: Shift Score
-          description: how far the window's frame embeddings lie from the training distribution (mean
-            squared Mahalanobis distance per dimension; the checkpoint's reference gives its source quantiles,
-            and above its 99th percentile the prediction is uncertain); null for a checkpoint without
-            a shift density. The drift monitor watches it.
+          description: 'how far the window''s frames lie from the training distribution (the mean over
+            its frames of a squared Mahalanobis distance per dimension, on the checkpoint''s shift features:
+            for curve-v3 the node features'' per-frame mean, spread and count; the checkpoint''s reference
+            gives its source quantiles, and above its 99th percentile the prediction is uncertain); null
+            for a checkpoint without a shift density. The drift monitor watches it.'
         uncertain:
           type: boolean
           title: Uncertain
@@ -1626,7 +1628,7 @@ components:
           timestamp: 0.0
         model:
           name: curve
-          version: 3.0.0
+          version: 3.1.0
         shift_score: 0.82
         stats:
           avg_degree: 0.4

@@ -21,7 +21,8 @@ TauSelection = Literal["fixed", "validation"]
 GateInput = Literal["log_sigma", "sigma"]
 NodeVariance = Literal["unit", "learned"]
 Readout = Literal["all", "senders"]
-CONFIG_VERSION = 3
+ShiftFeatures = Literal["input_stats", "embedding"]
+CONFIG_VERSION = 4
 
 # What every field added in config version 2 meant in version 1 (curve-v1). A checkpoint whose
 # JSON has no ``config_version`` is version 1, and ``from_dict`` fills its missing fields from
@@ -43,10 +44,13 @@ LEGACY_V1: dict[str, Any] = {
     "kl_free_bits": 0.0,
     "readout": "all",
     "shift_density": False,
+    "shift_features": "embedding",
 }
 # What the fields added in config version 3 meant in version 2 (curve-v2): no shift density
 # (the post-hoc calibration's defaults are the identity, which is what version 2 returned).
-LEGACY_V2: dict[str, Any] = {"shift_density": False}
+LEGACY_V2: dict[str, Any] = {"shift_density": False, "shift_features": "embedding"}
+# What the field added in config version 4 meant in version 3: the density was on g_t.
+LEGACY_V3: dict[str, Any] = {"shift_features": "embedding"}
 
 
 @dataclass
@@ -60,7 +64,8 @@ class CurveConfig:
     RGCN, the pooling and the temporal head.
     """
 
-    # 3: the defaults below; 2: curve-v2's (LEGACY_V2); 1: curve-v1's (LEGACY_V1). Informational:
+    # 4: the defaults below; 3: the first curve-v3 training's (LEGACY_V3); 2: curve-v2's
+    # (LEGACY_V2); 1: curve-v1's (LEGACY_V1). Informational:
     # the behaviour is set by the fields themselves, this records which defaults they came from.
     config_version: int = CONFIG_VERSION
 
@@ -154,9 +159,11 @@ class CurveConfig:
     # scaling fitted on the validation split. 1 and 0 leave the trained softmax probability.
     calibration_scale: float = 1.0
     calibration_bias: float = 0.0
-    # The shift score: a class-conditional Gaussian over the frame embeddings, fitted on the
-    # training split (curve_core/model/density.py); its buffers travel with the weights.
+    # The shift score: a class-conditional Gaussian over per-frame features, fitted on the
+    # training split (curve_core/model/density.py); its buffers travel with the weights. The
+    # features: "input_stats" (the node features' mean, spread and count) or "embedding" (g_t).
     shift_density: bool = True
+    shift_features: ShiftFeatures = "input_stats"
 
     def __post_init__(self) -> None:
         self.anchors = tuple(
@@ -209,6 +216,7 @@ class CurveConfig:
             "gate_input": ("log_sigma", "sigma"),
             "node_variance": ("unit", "learned"),
             "readout": ("all", "senders"),
+            "shift_features": ("input_stats", "embedding"),
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
@@ -245,7 +253,7 @@ class CurveConfig:
         """Rebuild a config from JSON; a dict without ``config_version`` is a version-1 one.
 
         Older dicts lack the fields added since; they get the meaning those fields had in their
-        version (:data:`LEGACY_V1`, :data:`LEGACY_V2`), not today's defaults.
+        version (:data:`LEGACY_V1`, :data:`LEGACY_V2`, :data:`LEGACY_V3`), not today's defaults.
         """
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
@@ -255,6 +263,8 @@ class CurveConfig:
             data = {**LEGACY_V1, **data}
         elif data["config_version"] == 2:
             data = {**LEGACY_V2, **data}
+        elif data["config_version"] == 3:
+            data = {**LEGACY_V3, **data}
         return cls(**data)
 
     @classmethod

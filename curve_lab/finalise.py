@@ -24,6 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from curve_core.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from curve_core.config import CONFIG_VERSION, CurveConfig
+from curve_core.model.curve import CurveModel
 from curve_lab.dfr import DfrConfig, refit_last_layer
 from curve_lab.experiments import Benchmark, ProtocolSizes, Run, build_benchmark
 from curve_lab.pipeline import (
@@ -84,11 +86,30 @@ def _run(checkpoint: Checkpoint, bench: Benchmark, calibration: dict[str, Any]) 
     return Run(variant, seed, model, result, checkpoint.config.tau, test, shifted, calibration)
 
 
+def with_current_density(checkpoint: Checkpoint) -> Checkpoint:
+    """The checkpoint with today's shift features (``CurveConfig.shift_features``), unfitted,
+    where it was saved with a density of an older config version (version 3: on ``g_t``);
+    every trained weight is kept."""
+    config = checkpoint.config
+    if not config.shift_density or config.config_version >= CONFIG_VERSION:
+        return checkpoint
+    current = replace(
+        config, config_version=CONFIG_VERSION, shift_features=CurveConfig().shift_features
+    )
+    model = CurveModel(current).eval()
+    state = checkpoint.model.state_dict()
+    model.load_state_dict(
+        {k: v for k, v in state.items() if not k.startswith("density.")}, strict=False
+    )
+    return replace(checkpoint, model=model, config=current)
+
+
 def posthoc_models(paths: list[Path], benchmarks: Benchmarks | None = None) -> None:
-    """Fit every model's post-hoc outputs in place and update its part's report."""
+    """Fit every model's post-hoc outputs in place (a model saved before today's shift features
+    gets them: :func:`with_current_density`) and update its part's report."""
     benchmarks = benchmarks or Benchmarks()
     for path in paths:
-        checkpoint = load_checkpoint(path)
+        checkpoint = with_current_density(load_checkpoint(path))
         bench = benchmarks.get(checkpoint)
         calibration = fit_posthoc(checkpoint.model, bench.train, bench.val)
         run = _run(checkpoint, bench, calibration)

@@ -68,7 +68,8 @@ log = logging.getLogger(__name__)
 
 NOISE_METHODS = ("curve", "rs2g_0.25")  # the paper's noise table: CURVE vs RS2G
 ADAPTATION_METHODS = ("curve", "rs2g_0.25", "rule_based")
-CHECKPOINT_VERSION = "3.0.0"  # curve-v3: config version 3 (docs/model.md)
+# curve-v3: config version 4, the shift score on input statistics (docs/model.md)
+CHECKPOINT_VERSION = "3.1.0"
 # What a model trained here calls itself: not the shipped one (``curve posthoc --ship`` writes
 # the shipped checkpoint's plain version).
 LOCAL_VERSION = CHECKPOINT_VERSION + "+local"

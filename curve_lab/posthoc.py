@@ -2,8 +2,8 @@
 
 Both are fitted after training with the weights frozen, and both are part of the checkpoint:
 
-- the shift density (:mod:`curve_core.model.density`) on the frame embeddings of the training
-  split, each frame with its window's label;
+- the shift density (:mod:`curve_core.model.density`) on the shift features of the training
+  split's frames (``CurveConfig.shift_features``), each frame with its window's label;
 - Platt scaling ``p = sigmoid(a z + b)`` of the collision logit ``z`` on the validation split.
   Training weights the classes equally, so the raw probability answers "as if half of all
   windows led to contact"; the fitted one refers to the source domain's base rate.
@@ -33,17 +33,20 @@ log = logging.getLogger(__name__)
 
 
 @torch.inference_mode()
-def frame_embeddings(
+def frame_shift_features(
     model: CurveModel, data: SequenceTensors, batch_size: int = 256
 ) -> tuple[Tensor, Tensor]:
-    """Every valid frame's embedding ``(M, D)`` and its window's label ``(M,)``, in eval mode."""
+    """Every valid frame's shift features ``(M, K)`` (:meth:`CurveModel.shift_features`) and
+    its window's label ``(M,)``, in eval mode."""
     model.eval()
-    embeddings, labels = [], []
+    features, labels = [], []
     for batch in data.batches(batch_size):
-        output, _ = model(batch.x, batch.node_mask, batch.frame_mask)
-        embeddings.append(output.embeddings[batch.frame_mask])
-        labels.append(batch.label[:, None].expand_as(batch.frame_mask)[batch.frame_mask])
-    return torch.cat(embeddings), torch.cat(labels)
+        frames = batch.frame_mask
+        x, node_mask = batch.x[frames], batch.node_mask[frames]  # (M_b, N, 15), (M_b, N)
+        embedding = model.encode_frames(x, node_mask).embedding
+        features.append(model.shift_features(x, node_mask, embedding))
+        labels.append(batch.label[:, None].expand_as(frames)[frames])
+    return torch.cat(features), torch.cat(labels)
 
 
 def platt_scaling(logit: np.ndarray, label: np.ndarray) -> tuple[float, float]:
@@ -84,7 +87,7 @@ def fit_posthoc(model: CurveModel, train: SequenceTensors, val: SequenceTensors)
     and the fallback where Platt scaling fails).
     """
     if model.density is not None:
-        model.density.fit(*frame_embeddings(model, train))
+        model.density.fit(*frame_shift_features(model, train))
     model.set_calibration(1.0, 0.0)
     raw = predict(model, val)
     assert raw.logit is not None

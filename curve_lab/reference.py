@@ -73,23 +73,34 @@ class StreamOutputs:
 
 
 @torch.inference_mode()
-def _embeddings(model: CurveModel, features: Sequence[np.ndarray]) -> np.ndarray:
-    """``encode_frames`` of every frame, in chunks of similar node count -> ``(F, D)``."""
+def _encodings(
+    model: CurveModel, features: Sequence[np.ndarray]
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """``encode_frames`` of every frame, in chunks of similar node count: the embeddings
+    ``(F, D)`` and the frames' shift distances ``(F,)`` (``None`` without a fitted density)."""
     order = np.argsort([len(f) for f in features], kind="stable")
     out = np.zeros((len(features), model.embedding_dim), dtype=np.float32)  # (F, D)
+    shift = np.zeros(len(features), dtype=np.float32) if model.has_shift else None  # (F,)
     for start in range(0, len(order), ENCODE_CHUNK):
         idx = order[start : start + ENCODE_CHUNK]
         x, node_mask = pad_features([features[i] for i in idx])  # (C, N, 15), (C, N)
-        out[idx] = model.encode_frames(x, node_mask).embedding.float().numpy()
-    return out
+        encoding = model.encode_frames(x, node_mask)
+        out[idx] = encoding.embedding.float().numpy()
+        if shift is not None and encoding.shift is not None:
+            shift[idx] = encoding.shift.float().numpy()
+    return out, shift
 
 
 @torch.inference_mode()
 def _temporal(
-    model: CurveModel, embeddings: np.ndarray, ends: np.ndarray, lengths: np.ndarray
+    model: CurveModel,
+    encodings: tuple[np.ndarray, np.ndarray | None],
+    ends: np.ndarray,
+    lengths: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """``temporal`` over the windows ``embeddings[end - length + 1 : end + 1]``, left-aligned:
     probability, uncertainty and shift score (``None`` without a fitted density)."""
+    embeddings, frame_shift = encodings
     t = model.config.window
     steps = np.arange(t)
     probability, uncertainty, shift = [], [], []
@@ -98,7 +109,10 @@ def _temporal(
         frame_mask = steps[None, :] < length[:, None]  # (B, T)
         rows = np.where(frame_mask, end[:, None] - length[:, None] + 1 + steps[None, :], 0)
         batch = np.where(frame_mask[..., None], embeddings[rows], np.float32(0))  # (B, T, D)
-        pred = model.temporal(torch.from_numpy(batch), torch.from_numpy(frame_mask))
+        window_shift = None
+        if frame_shift is not None:
+            window_shift = torch.from_numpy(np.where(frame_mask, frame_shift[rows], 0))
+        pred = model.temporal(torch.from_numpy(batch), torch.from_numpy(frame_mask), window_shift)
         probability.append(pred.probability.double().numpy())
         uncertainty.append(pred.uncertainty.double().numpy())
         if pred.shift is not None:
@@ -123,7 +137,7 @@ def replay_streams(model: CurveModel, streams: Sequence[Sequence[Frame]]) -> Str
     position = np.concatenate([np.arange(len(s)) for s in streams])  # (M,)
     ends = np.arange(len(features))  # row of each window's last frame, (M,)
     probability, uncertainty, shift = _temporal(
-        model, _embeddings(model, features), ends, np.minimum(position + 1, t)
+        model, _encodings(model, features), ends, np.minimum(position + 1, t)
     )
     return StreamOutputs(uncertainty, probability, stream, position, shift)
 

@@ -1,14 +1,16 @@
 """Which features' density tells shifted from source windows, for one saved run model.
 
-The shift score of curve-v3 is a Mahalanobis density (curve_core.model.density) on the frame
-embeddings g_t. Once the model ignores clutter, so does g_t, and the score separates the shifted
-test windows from the source ones at AUROC 0.73 only (target 0.85). This probe fits the same
-density, on the training split, to two feature sets and prints each one's AUROC:
+The shift score of curve-v3 is a Mahalanobis density (curve_core.model.density). Its first fit
+was on the frame embeddings g_t; once the model ignores clutter, so does g_t, and the score
+separated the shifted test windows from the source ones at AUROC 0.73 only (target 0.85). This
+probe fits the same density, on the training split, to the two feature sets of
+``CurveConfig.shift_features`` and prints each one's AUROC (the measurement behind serving
+``input_stats`` since config version 4):
 
-- ``embedding``: g_t, the served score;
+- ``embedding``: g_t;
 - ``input_stats``: per frame, the mean and the standard deviation over its nodes of the model's
   input node features, and the node count: what the detector hands the model, before the model
-  decides what to ignore;
+  decides what to ignore (``curve_core.model.density.input_statistics``);
 - their sum, each log-score standardised on the source test windows, at three weights.
 
 The shifted windows are split in two halves at random (seed 0): a weight would be chosen on half
@@ -32,7 +34,7 @@ from torch import Tensor
 
 from curve_core.checkpoint import load_checkpoint
 from curve_core.model.curve import CurveModel
-from curve_core.model.density import EmbeddingDensity
+from curve_core.model.density import FrameDensity, input_statistics
 from curve_lab.dataset import SequenceTensors
 from curve_lab.finalise import Benchmarks
 from curve_lab.metrics import separation_auroc
@@ -47,24 +49,20 @@ def frame_features(model: CurveModel, data: SequenceTensors) -> dict[str, Tensor
     for batch in data.batches(256):
         output, _ = model(batch.x, batch.node_mask, batch.frame_mask)
         frames = batch.frame_mask  # (B, T)
-        nodes = batch.node_mask.float()[..., None]  # (B, T, N, 1)
-        count = nodes.sum(2).clamp_min(1)  # (B, T, 1)
-        mean = (batch.x * nodes).sum(2) / count
-        spread = ((batch.x**2 * nodes).sum(2) / count - mean**2).clamp_min(0).sqrt()
-        stats = torch.cat([mean, spread, nodes.sum(2)], -1)  # (B, T, 2F + 1)
+        stats = input_statistics(batch.x[frames], batch.node_mask[frames])  # (M_b, 2F + 1)
         window = torch.arange(start, start + len(frames))[:, None].expand_as(frames)
         start += len(frames)
         found["embedding"].append(output.embeddings[frames])
-        found["input_stats"].append(stats[frames])
+        found["input_stats"].append(stats)
         found["label"].append(batch.label[:, None].expand_as(frames)[frames])
         found["window"].append(window[frames])
     return {k: torch.cat(v) for k, v in found.items()}
 
 
-def window_scores(density: EmbeddingDensity, features: Tensor, window: Tensor) -> np.ndarray:
+def window_scores(density: FrameDensity, features: Tensor, window: Tensor) -> np.ndarray:
     """The mean frame distance of each window, as the served score averages it."""
     n = int(window.max()) + 1
-    distance = density.frame_distance(features).double()
+    distance = density(features).double()
     total = torch.zeros(n, dtype=torch.float64).index_add_(0, window, distance)
     frames = torch.zeros(n, dtype=torch.float64).index_add_(0, window, torch.ones_like(distance))
     return (total / frames).numpy()
@@ -86,7 +84,7 @@ def main() -> None:
 
     scores: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for name in ("embedding", "input_stats"):
-        density = EmbeddingDensity(train[name].shape[1])
+        density = FrameDensity(train[name].shape[1])
         density.fit(train[name], train["label"])
         scores[name] = (
             window_scores(density, test[name], test["window"]),

@@ -24,6 +24,7 @@ from service.inference.monitor import PredictionMonitor
 from service.inference.runner import JobResult, ModelRunner
 from service.inference.worker import InferenceWorker, WorkerLimits
 from service.metrics import ServiceMetrics
+from service.records import History
 from service.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -44,7 +45,7 @@ class Engine:
         self.limits = FrameLimits.from_settings(settings, self.config.anchors)
         drift = DriftMonitor.from_checkpoint(self.runner.reference, metrics, settings)
         self.monitor = PredictionMonitor(metrics, drift)
-        warmup = ([frame_features(Frame(1280, 720), self.config.anchors)], np.zeros((0, 0)))
+        warmup = ([frame_features(Frame(1280, 720), self.config.anchors)], History.empty())
         limits = WorkerLimits.from_settings(settings)
         self.worker = InferenceWorker(self.runner.compute, limits, self.monitor, warmup)
         metrics.model_info.info(
@@ -116,7 +117,7 @@ class Engine:
         """Check a frame's boxes against its image, clip them, compute features and nodes."""
         return self.limits.prepare(frame)
 
-    async def infer(self, features: Sequence[np.ndarray], history: np.ndarray) -> JobResult:
+    async def infer(self, features: Sequence[np.ndarray], history: History) -> JobResult:
         """Queue one job on the worker and wait for its result."""
         return await self.worker.infer(features, history)
 

@@ -7,8 +7,10 @@ its blocks (:mod:`service.graphs`). Blocks are read-only, so a record can be sha
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -34,6 +36,8 @@ class GraphFrame:
         nodes: ``NODE_DTYPE (N,)``, anchors first; ``bbox`` in pixels (clipped into the image).
         edges: ``EDGE_DTYPE (E,)``, the kept edges.
         embedding: ``float32 (D,)``, the frame's graph embedding :math:`g_t`.
+        shift: the frame's distance from the training frames (``curve_core.model.density``),
+            averaged over a window into its shift score; NaN for a model without a density.
     """
 
     frame_index: int
@@ -43,6 +47,7 @@ class GraphFrame:
     nodes: np.ndarray
     edges: np.ndarray
     embedding: np.ndarray
+    shift: float = math.nan
     nbytes: int = field(init=False, repr=False, compare=False)
     """Bytes of the frame's blocks plus an estimate of its Python objects' headers."""
 
@@ -52,3 +57,30 @@ class GraphFrame:
         object.__setattr__(self, "embedding", _frozen(self.embedding, np.float32).reshape(-1))
         blocks = self.nodes.nbytes + self.edges.nbytes + self.embedding.nbytes
         object.__setattr__(self, "nbytes", blocks + FRAME_OVERHEAD_BYTES)
+
+
+class History(NamedTuple):
+    """What a new frame's window takes from the frames before it: their cached embeddings
+    ``float32 (H, D)`` and shift distances ``float32 (H,)``, oldest first."""
+
+    embeddings: np.ndarray
+    shifts: np.ndarray
+
+    @classmethod
+    def empty(cls) -> History:
+        return cls(np.zeros((0, 0), np.float32), np.zeros(0, np.float32))
+
+    def then(self, embeddings: np.ndarray, shifts: np.ndarray) -> History:
+        """This history followed by new frames' ``embeddings (F, D)`` and ``shifts (F,)``."""
+        if not len(self.embeddings):
+            return History(embeddings, shifts)
+        return History(
+            np.concatenate([self.embeddings, embeddings]), np.concatenate([self.shifts, shifts])
+        )
+
+    @classmethod
+    def of(cls, frames: Sequence[GraphFrame]) -> History:
+        if not frames:
+            return cls.empty()
+        shifts = np.array([f.shift for f in frames], np.float32)
+        return cls(np.stack([f.embedding for f in frames]), shifts)

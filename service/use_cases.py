@@ -9,15 +9,13 @@ import contextlib
 from collections.abc import AsyncIterator, Sequence
 from dataclasses import dataclass
 
-import numpy as np
-
 from curve_core.features import FrameBoxes
 from service.drain import Drain
 from service.engine import Engine
 from service.errors import FrameOutOfOrder, InferenceTimeout, InvalidInput, ShuttingDown
 from service.inference.inputs import PreparedFrame
 from service.inference.runner import JobResult
-from service.records import GraphFrame
+from service.records import GraphFrame, History
 from service.store.base import SessionState, SessionStore
 
 
@@ -45,6 +43,7 @@ def _graph_frame(prepared: PreparedFrame, result: JobResult, k: int) -> GraphFra
         nodes=prepared.nodes,
         edges=result.edges[k],
         embedding=result.embeddings[k],
+        shift=float(result.frame_shifts[k]),
     )
 
 
@@ -152,7 +151,7 @@ async def predict_window(
             )
     prepared = [engine.prepare(f) for f in frames]
     async with _deadline(deadline, engine.retry_after_s):
-        result = await engine.infer([p.features for p in prepared], np.zeros((0, 0), np.float32))
+        result = await engine.infer([p.features for p in prepared], History.empty())
     return WindowPrediction(
         frames=tuple(_graph_frame(p, result, k) for k, p in enumerate(prepared)),
         collision_probability=result.probability,

@@ -41,6 +41,7 @@ from torch import Tensor, nn
 
 from curve_core.model import inference as inference_module
 from curve_core.model.curve import CurveModel
+from curve_core.model.density import window_shift
 from curve_core.model.inference import (
     EncoderOutputs,
     InferenceEncoder,
@@ -109,7 +110,7 @@ class InferencePath:
         self.min_nodes = model.config.top_k + 1  # Top-K's k = min(top_k, N - 1) stays fixed
         self.window = model.config.window
         self.cache_dir = cache_dir if cache_dir is not None else default_cache_dir()
-        self.has_shift = model.density is not None and bool(model.density.fitted)
+        self.has_shift = model.has_shift
         self.fallback_reason: str | None = None
         self.backend: str = "eager"
         self._encode: Encode | None = None
@@ -167,24 +168,33 @@ class InferencePath:
         with torch.inference_mode():
             if self._aoti_encode is not None and node_mask.shape[1] <= MAX_NODES:
                 # The library reads its inputs as dense float32/bool of the exported layout.
-                x, node_mask = pad_nodes(x.float().contiguous(), node_mask, self.min_nodes)
-                node_mask = node_mask.contiguous()
-                return encoding_from(self._aoti_encode(x, node_mask), node_mask)
-            assert self._encode is not None
-            return encoding_from(self._encode(x, node_mask), node_mask)
+                padded, mask = pad_nodes(x.float().contiguous(), node_mask, self.min_nodes)
+                mask = mask.contiguous()
+                outputs = self._aoti_encode(padded, mask)
+            else:
+                assert self._encode is not None
+                outputs, mask = self._encode(x, node_mask), node_mask
+            # The shift distance is the reference's own code: a few ops, on the real nodes.
+            shift = self.model.frame_shift(x, node_mask, outputs[0])
+            return encoding_from(outputs, mask, shift)
 
-    def temporal(self, embeddings: Tensor, frame_mask: Tensor) -> Prediction:
+    def temporal(
+        self, embeddings: Tensor, frame_mask: Tensor, frame_shift: Tensor | None = None
+    ) -> Prediction:
         """As :meth:`CurveModel.temporal` (valid frames left-aligned)."""
         if self.backend == "eager":
-            return self.model.temporal(embeddings, frame_mask)
+            return self.model.temporal(embeddings, frame_mask, frame_shift)
         with torch.inference_mode():
+            shift = None
+            if frame_shift is not None and self.has_shift:
+                shift = window_shift(frame_shift, frame_mask)
             if self._aoti_temporal is not None and embeddings.shape[1] <= self.window:
                 padded = pad_window(
                     embeddings.float().contiguous(), frame_mask.contiguous(), self.window
                 )
-                return prediction_from(self._aoti_temporal(*padded), self.has_shift)
+                return prediction_from(self._aoti_temporal(*padded), shift)
             assert self._temporal is not None
-            return prediction_from(self._temporal(embeddings, frame_mask), self.has_shift)
+            return prediction_from(self._temporal(embeddings, frame_mask), shift)
 
 
 def _script(module: nn.Module) -> torch.jit.ScriptModule:

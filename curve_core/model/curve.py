@@ -8,7 +8,10 @@ The two halves are public separately, so a service can cache each frame's encodi
 only the cheap temporal step when a new frame arrives:
 
     enc = model.encode_frames(x, node_mask)          # (F, N, 15) -> FrameEncoding
-    pred = model.temporal(embeddings, frame_mask)    # (B, T, D) -> Prediction
+    pred = model.temporal(embeddings, frame_mask, frame_shift)  # (B, T, D) -> Prediction
+
+The shift score is per frame (``enc.shift``, cached with the embedding) and averaged over the
+window by ``temporal``.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from curve_core.losses import (
     prototype_diversity,
     uncertainty_calibration,
 )
-from curve_core.model.density import EmbeddingDensity
+from curve_core.model.density import FrameDensity, input_statistics, window_shift
 from curve_core.model.graph_builders import NUM_RULE_RELATIONS, dense_relations, rule_relations
 from curve_core.model.intervention import PrototypeIntervention, UncertaintyGate, relation_sigma
 from curve_core.model.node_encoder import VariationalNodeEncoder, reparameterise
@@ -148,19 +151,51 @@ class CurveModel(nn.Module):
         self.pool = SAGPoolReadout(c.gcn_hidden, r, c.pool_ratio)
         self.temporal_module = TemporalAttention(c.gcn_hidden, c.temporal_in, c.lstm_hidden)
         self.head = AleatoricHead(c.lstm_hidden, c.head_hidden, 2, c.dropout)
-        self.density = EmbeddingDensity(c.gcn_hidden) if c.shift_density else None
+        self.density = FrameDensity(self.shift_feature_dim) if c.shift_density else None
 
     # ------------------------------------------------------------------ public API
     @property
     def embedding_dim(self) -> int:
         return self.config.gcn_hidden
 
-    def encode_frames(self, x: Tensor, node_mask: Tensor) -> FrameEncoding:
-        """Encode frames independently into graph embeddings and their kept edges."""
-        return self._encode(x, node_mask)[0]
+    @property
+    def shift_feature_dim(self) -> int:
+        """K, the size of the features the shift density is fitted on (``model/density.py``)."""
+        if self.config.shift_features == "embedding":
+            return self.embedding_dim
+        return 2 * self.config.feature_dim + 1
 
-    def temporal(self, embeddings: Tensor, frame_mask: Tensor) -> Prediction:
-        """Sequence prediction from per-frame embeddings (valid frames left-aligned)."""
+    @property
+    def has_shift(self) -> bool:
+        """Whether the model returns a shift score: its density is there and fitted."""
+        return self.density is not None and bool(self.density.fitted)
+
+    def shift_features(self, x: Tensor, node_mask: Tensor, embedding: Tensor) -> Tensor:
+        """What the shift density scores per frame, ``(F, K)``, from the frames ``x (F, N, 15)``,
+        ``node_mask (F, N)`` and their embeddings ``(F, D)``."""
+        if self.config.shift_features == "embedding":
+            return embedding
+        return input_statistics(x, node_mask)
+
+    def frame_shift(self, x: Tensor, node_mask: Tensor, embedding: Tensor) -> Tensor | None:
+        """Each frame's distance from the training frames ``(F,)``; ``None`` without a fitted
+        density."""
+        if self.density is None or not self.has_shift:
+            return None
+        return self.density(self.shift_features(x, node_mask, embedding))
+
+    def encode_frames(self, x: Tensor, node_mask: Tensor) -> FrameEncoding:
+        """Encode frames independently into graph embeddings, their kept edges and each
+        frame's shift distance."""
+        encoding = self._encode(x, node_mask)[0]
+        return replace(encoding, shift=self.frame_shift(x, node_mask, encoding.embedding))
+
+    def temporal(
+        self, embeddings: Tensor, frame_mask: Tensor, frame_shift: Tensor | None = None
+    ) -> Prediction:
+        """Sequence prediction from per-frame embeddings ``(B, T, D)`` (valid frames
+        left-aligned); the shift score is the window's mean of ``frame_shift (B, T)`` when the
+        model has a fitted density and it is given."""
         c = self.config
         logits_mu, logits_logvar = self.head(self.temporal_module(embeddings, frame_mask))
         if c.calibration_scale == 1.0 and c.calibration_bias == 0.0:
@@ -168,13 +203,15 @@ class CurveModel(nn.Module):
         else:  # Platt scaling of the collision logit, fitted on validation
             logit = collision_logit(logits_mu)
             probability = torch.sigmoid(c.calibration_scale * logit + c.calibration_bias)
-        fitted = self.density is not None and bool(self.density.fitted)
+        shift = None
+        if frame_shift is not None and self.has_shift:
+            shift = window_shift(frame_shift, frame_mask)
         return Prediction(
             probability=probability,
             uncertainty=predictive_uncertainty(logits_logvar),
             logits_mu=logits_mu,
             logits_logvar=logits_logvar,
-            shift=self.density(embeddings, frame_mask) if fitted else None,
+            shift=shift,
         )
 
     def set_calibration(self, scale: float, bias: float) -> None:
@@ -190,10 +227,16 @@ class CurveModel(nn.Module):
         class_weight: Tensor | None = None,
     ) -> tuple[CurveOutput, LossTerms | None]:
         b, t = frame_mask.shape
-        frames, posteriors = self._encode_bucketed(x[frame_mask], node_mask[frame_mask])
+        x_valid, mask_valid = x[frame_mask], node_mask[frame_mask]  # (F, N, 15), (F, N)
+        frames, posteriors = self._encode_bucketed(x_valid, mask_valid)
+        frames = replace(frames, shift=self.frame_shift(x_valid, mask_valid, frames.embedding))
         embeddings = frames.embedding.new_zeros(b, t, self.embedding_dim)
         embeddings[frame_mask] = frames.embedding  # (B, T, D)
-        prediction = self.temporal(embeddings, frame_mask)
+        frame_shift = None
+        if frames.shift is not None:
+            frame_shift = frames.shift.new_zeros(b, t)
+            frame_shift[frame_mask] = frames.shift  # (B, T)
+        prediction = self.temporal(embeddings, frame_mask, frame_shift)
         output = CurveOutput(prediction=prediction, frames=frames, embeddings=embeddings)
         loss = None if target is None else self.loss(prediction, posteriors, target, class_weight)
         return output, loss

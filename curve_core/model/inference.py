@@ -42,9 +42,10 @@ EncoderOutputs = tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]
 ``score (F, N, N)``, ``sigma (F, N, N)``, ``pooled (F, N)`` bool: a :class:`FrameEncoding`
 less its ``node_mask``, each ``[f, i, j]`` source-major as in the reference."""
 
-TemporalOutputs = tuple[Tensor, Tensor, Tensor, Tensor, Tensor]
-"""``probability (B,)``, ``uncertainty (B,)``, ``logits_mu (B, 2)``, ``logits_logvar (B, 2)``,
-``shift (B,)`` (zeros without a fitted density): a :class:`Prediction`."""
+TemporalOutputs = tuple[Tensor, Tensor, Tensor, Tensor]
+"""``probability (B,)``, ``uncertainty (B,)``, ``logits_mu (B, 2)``, ``logits_logvar (B, 2)``:
+a :class:`Prediction` less its shift score (a few ops on the frames' cached distances, which
+:class:`~curve_core.model.compiled.InferencePath` averages with the reference's own code)."""
 
 
 FLOAT32_TINY = torch.finfo(torch.float32).tiny  # the floor of normalise_incoming's divisor
@@ -334,7 +335,7 @@ class InferenceEncoder(nn.Module):
 
 
 class InferenceTemporal(nn.Module):
-    """Stages 8-9 and the post-hoc outputs of :meth:`CurveModel.temporal`, in eval mode.
+    """Stages 8-9 and the calibration of :meth:`CurveModel.temporal`, in eval mode.
 
     The LSTM runs over every step of the padded window instead of a packed sequence: it is
     causal, so the valid steps are the same, and the last state is ``o_{L-1}`` of a
@@ -342,7 +343,7 @@ class InferenceTemporal(nn.Module):
     The head's two output layers (and the calibrated logit ``a z + b``) are one matmul.
 
     Args:
-        model (CurveModel): the model whose temporal module, head and density are copied.
+        model (CurveModel): the model whose temporal module and head are copied.
         unrolled (bool, optional): run the LSTM as its cell equations step by step, for a
             compiled form (default: ``False``: ``nn.LSTM``).
 
@@ -376,11 +377,6 @@ class InferenceTemporal(nn.Module):
         b_z = a * (b_mu[1:] - b_mu[:1]) + bias
         self.register_buffer("head_w2", torch.cat([w_mu, w_lv, w_z], dim=1))  # (H, 5)
         self.register_buffer("head_b2", torch.cat([b_mu, b_lv, b_z]))
-        density = model.density
-        self.shift = density is not None and bool(density.fitted)
-        dim = model.embedding_dim
-        self.register_buffer("means", density.means.clone() if density else torch.zeros(2, dim))
-        self.register_buffer("precision", density.precision.clone() if density else torch.eye(dim))
 
     def forward(self, embeddings: Tensor, frame_mask: Tensor) -> TemporalOutputs:
         b, t, _ = embeddings.shape
@@ -401,13 +397,7 @@ class InferenceTemporal(nn.Module):
         else:
             probability = torch.softmax(logits_mu, dim=-1)[:, 1]
         uncertainty = torch.exp(0.5 * logits_logvar).mean(dim=-1)
-        return (
-            probability,
-            uncertainty,
-            logits_mu,
-            logits_logvar,
-            self._shift(embeddings, frame_mask),
-        )
+        return probability, uncertainty, logits_mu, logits_logvar
 
     def _unrolled_lstm(self, x: Tensor) -> Tensor:
         """``nn.LSTM``'s equations step by step, the input gates of all steps in one matmul.
@@ -435,25 +425,18 @@ class InferenceTemporal(nn.Module):
             steps.append(h)
         return torch.stack(steps, dim=1)  # (B, T, H)
 
-    def _shift(self, embeddings: Tensor, frame_mask: Tensor) -> Tensor:
-        """The window's mean of ``min_c (g - mu_c)^T P (g - mu_c) / D`` (``model/density.py``)."""
-        if not self.shift:
-            return embeddings.new_zeros(embeddings.shape[0])
-        diff = embeddings.unsqueeze(-2) - self.means  # (B, T, C, D)
-        squared = torch.einsum("...cd,de,...ce->...c", diff, self.precision, diff)  # (B, T, C)
-        distance = squared.min(dim=-1).values / self.means.shape[-1] * frame_mask  # (B, T)
-        return distance.sum(dim=-1) / frame_mask.sum(dim=-1).clamp_min(1)
 
-
-def encoding_from(outputs: EncoderOutputs, node_mask: Tensor) -> FrameEncoding:
-    """The reference's :class:`FrameEncoding` from :class:`InferenceEncoder`'s outputs."""
+def encoding_from(
+    outputs: EncoderOutputs, node_mask: Tensor, shift: Tensor | None = None
+) -> FrameEncoding:
+    """The reference's :class:`FrameEncoding` from :class:`InferenceEncoder`'s outputs and the
+    frames' shift distances."""
     embedding, relations, weight, score, sigma, pooled = outputs
-    return FrameEncoding(embedding, relations, weight, score, sigma, pooled, node_mask)
+    return FrameEncoding(embedding, relations, weight, score, sigma, pooled, node_mask, shift)
 
 
-def prediction_from(outputs: TemporalOutputs, has_shift: bool) -> Prediction:
-    """The reference's :class:`Prediction` from :class:`InferenceTemporal`'s outputs."""
-    probability, uncertainty, logits_mu, logits_logvar, shift = outputs
-    return Prediction(
-        probability, uncertainty, logits_mu, logits_logvar, shift if has_shift else None
-    )
+def prediction_from(outputs: TemporalOutputs, shift: Tensor | None = None) -> Prediction:
+    """The reference's :class:`Prediction` from :class:`InferenceTemporal`'s outputs and the
+    window's shift score."""
+    probability, uncertainty, logits_mu, logits_logvar = outputs
+    return Prediction(probability, uncertainty, logits_mu, logits_logvar, shift)

@@ -22,6 +22,8 @@ class FrameEncoding:
         sigma: relation uncertainty :math:`\\sigma_{ij}`, ``(F, N, N)`` (0 where not modelled).
         pooled: nodes kept by SAGPool, boolean ``(F, N)``.
         node_mask: real nodes, boolean ``(F, N)``.
+        shift: each frame's distance from the training frames (``model/density.py``),
+            ``(F,)``; ``None`` without a fitted density.
     """
 
     embedding: Tensor
@@ -31,6 +33,7 @@ class FrameEncoding:
     sigma: Tensor
     pooled: Tensor
     node_mask: Tensor
+    shift: Tensor | None = None
 
     def num_edges(self) -> Tensor:
         """Typed edges per frame, ``(F,)``."""
@@ -50,6 +53,7 @@ class FrameEncoding:
             spec = [0, 0] * (t.dim() - 1 - dims) + [0, grow] * dims
             return torch.nn.functional.pad(t, spec)
 
+        shifts = [p.shift for p in parts if p.shift is not None]
         return FrameEncoding(
             embedding=torch.cat([p.embedding for p in parts]),
             relations=torch.cat([pad(p.relations, 2) for p in parts]),
@@ -58,11 +62,13 @@ class FrameEncoding:
             sigma=torch.cat([pad(p.sigma, 2) for p in parts]),
             pooled=torch.cat([pad(p.pooled, 1) for p in parts]),
             node_mask=torch.cat([pad(p.node_mask, 1) for p in parts]),
+            shift=torch.cat(shifts) if len(shifts) == len(parts) else None,
         )
 
     def select(self, index: Tensor) -> FrameEncoding:
         """Frames at ``index`` (a permutation or subset), in that order."""
-        return FrameEncoding(**{k: getattr(self, k)[index] for k in self.__dataclass_fields__})
+        fields = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        return FrameEncoding(**{k: v if v is None else v[index] for k, v in fields.items()})
 
 
 def collision_logit(logits_mu: Tensor) -> Tensor:

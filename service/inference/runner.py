@@ -15,15 +15,18 @@ from curve_core.checkpoint import Checkpoint
 from curve_core.graph import edge_blocks
 from curve_core.model.compiled import Backend, InferencePath
 from curve_core.uncertain import UncertainRule
+from service.records import History
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
 class JobResult:
-    """What one job gets back: per new frame its embedding and its ``EDGE_DTYPE`` block."""
+    """What one job gets back: per new frame its embedding, its shift distance and its
+    ``EDGE_DTYPE`` block."""
 
     embeddings: np.ndarray  # float32 (F, D)
+    frame_shifts: np.ndarray  # float32 (F,), NaN without a shift density
     edges: tuple[np.ndarray, ...]  # F blocks (E_f,)
     probability: float
     uncertainty: float
@@ -31,8 +34,8 @@ class JobResult:
     uncertain: bool  # curve_core.uncertain.UncertainRule of the checkpoint
 
 
-Job = tuple[Sequence[np.ndarray], np.ndarray]
-"""New frames' features ``[(N_f, 15), ...]`` and the cached embeddings before them ``(H, D)``."""
+Job = tuple[Sequence[np.ndarray], History]
+"""New frames' features ``[(N_f, 15), ...]`` and what the frames before them cached."""
 
 
 class ModelRunner:
@@ -56,8 +59,7 @@ class ModelRunner:
         self.config = checkpoint.config
         self.reference: dict[str, Any] | None = checkpoint.meta.get("reference")
         self.uncertain_rule = UncertainRule.from_reference(self.reference)
-        density = self.model.density
-        self.has_shift_score = density is not None and bool(density.fitted)
+        self.has_shift_score = self.model.has_shift
 
     @property
     def window(self) -> int:
@@ -75,24 +77,41 @@ class ModelRunner:
         x, node_mask = pad_features(flat)  # (F, N, 15), (F, N)
         encoding = self.path.encode_frames(x, node_mask)
         embeddings = encoding.embedding.float().numpy()  # (F, D)
+        frame_shifts = np.full(len(flat), np.nan, np.float32)  # (F,)
+        if encoding.shift is not None:
+            frame_shifts = encoding.shift.float().numpy()
         edges = edge_blocks(encoding)
         windows, spans, start = [], [], 0
         for features, history in jobs:
-            new = embeddings[start : start + len(features)]  # (F_j, D)
-            spans.append((start, start + len(features)))
-            start += len(features)
-            seq = np.concatenate([history, new]) if len(history) else new
-            windows.append(seq[-self.window :])
-        t = max(len(w) for w in windows)
+            end = start + len(features)
+            spans.append((start, end))
+            windows.append(history.then(embeddings[start:end], frame_shifts[start:end]))
+            start = end
+        t = min(max(len(w.embeddings) for w in windows), self.window)
         batch = np.zeros((len(jobs), t, embeddings.shape[1]), dtype=np.float32)  # (B, T, D)
+        distances = np.zeros((len(jobs), t), dtype=np.float32)  # (B, T), the frames' shift
         frame_mask = np.zeros((len(jobs), t), dtype=bool)  # (B, T), left-aligned
         for b, w in enumerate(windows):
-            batch[b, : len(w)], frame_mask[b, : len(w)] = w, True
-        pred = self.path.temporal(torch.from_numpy(batch), torch.from_numpy(frame_mask))
+            n = min(len(w.embeddings), t)
+            batch[b, :n], distances[b, :n] = w.embeddings[-n:], w.shifts[-n:]
+            frame_mask[b, :n] = True
+        pred = self.path.temporal(
+            torch.from_numpy(batch),
+            torch.from_numpy(frame_mask),
+            torch.from_numpy(distances) if encoding.shift is not None else None,
+        )
         shifts = [None] * len(jobs) if pred.shift is None else pred.shift.tolist()
         rule = self.uncertain_rule
         return [
-            JobResult(embeddings[s:e].copy(), tuple(edges[s:e]), p, u, z, rule.flags(p, u, z))
+            JobResult(
+                embeddings[s:e].copy(),
+                frame_shifts[s:e].copy(),
+                tuple(edges[s:e]),
+                p,
+                u,
+                z,
+                rule.flags(p, u, z),
+            )
             for (s, e), p, u, z in zip(
                 spans, pred.probability.tolist(), pred.uncertainty.tolist(), shifts, strict=True
             )

@@ -21,6 +21,7 @@ import torch
 from service.errors import NotReady, Overloaded
 from service.inference.monitor import PredictionMonitor
 from service.inference.runner import Job, JobResult
+from service.records import History
 from service.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -113,7 +114,7 @@ class InferenceWorker:
             await asyncio.to_thread(self._executor.shutdown, wait=True)
         self._drainer = self._executor = None
 
-    async def infer(self, features: Sequence[np.ndarray], history: np.ndarray) -> JobResult:
+    async def infer(self, features: Sequence[np.ndarray], history: History) -> JobResult:
         """Queue one job and wait for it (503 when the queue is full).
 
         The caller's deadline bounds the wait (``asyncio.timeout_at`` around the call); a job

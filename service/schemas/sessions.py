@@ -31,15 +31,17 @@ EXAMPLE_GRAPH = {
     "edges": [{"source": 4, "target": 0, "type": 3, "score": 0.93, "sigma": 0.41, "weight": 0.62}],
 }
 EXAMPLE_WINDOW = {"capacity": 10, "frames": 1, "complete": False}
-EXAMPLE_MODEL = {"name": "curve", "version": "3.0.0"}
+EXAMPLE_MODEL = {"name": "curve", "version": "3.1.0"}
 PROBABILITY = (
     "calibrated probability that the window leads to ego contact, at the source domain's "
     "base rate (the model card states it)"
 )
 UNCERTAINTY = "aleatoric: mean over classes of exp(logvar / 2) of the logit head"
 SHIFT_SCORE = (
-    "how far the window's frame embeddings lie from the training distribution (mean squared "
-    "Mahalanobis distance per dimension; the checkpoint's reference gives its source quantiles, "
+    "how far the window's frames lie from the training distribution (the mean over its frames "
+    "of a squared Mahalanobis distance per dimension, on the checkpoint's shift features: for "
+    "curve-v3 the node features' per-frame mean, spread and count; the checkpoint's reference "
+    "gives its source quantiles, "
     "and above its 99th percentile the prediction is uncertain); null for a checkpoint without "
     "a shift density. The drift monitor watches it."
 )

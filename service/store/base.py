@@ -15,9 +15,7 @@ from contextlib import AbstractAsyncContextManager
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
-import numpy as np
-
-from service.records import GraphFrame
+from service.records import GraphFrame, History
 
 if TYPE_CHECKING:
     from service.settings import Settings
@@ -60,10 +58,10 @@ class SessionState:
     def last_frame_index(self) -> int:
         return self.frames[-1].frame_index
 
-    def history(self, capacity: int) -> np.ndarray:
-        """Embeddings of the frames a new frame's window keeps, ``float32 (<= capacity-1, D)``."""
+    def history(self, capacity: int) -> History:
+        """What the frames a new frame's window keeps (the last ``capacity - 1``) hand it."""
         kept = self.frames[max(0, len(self.frames) - (capacity - 1)) :] if capacity > 1 else ()
-        return np.stack([f.embedding for f in kept]) if kept else np.zeros((0, 0), np.float32)
+        return History.of(kept)
 
     def with_frame(
         self,

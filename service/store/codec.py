@@ -4,7 +4,8 @@ A record is ``HEADER`` (format version, ``frame_index``, whether there is a time
 timestamp, image width and height, node, edge and embedding counts), then the ``NODE_DTYPE``
 block, the ``EDGE_DTYPE`` block and the ``float32`` embedding as their raw bytes, little-endian.
 Decoding is ``np.frombuffer`` over the record (no copy, no per-value Python object), and
-``frame_from_bytes(frame_to_bytes(f))`` restores every value bit for bit (tested).
+``frame_from_bytes(frame_to_bytes(f))`` restores every value bit for bit (tested), but the
+frame's shift distance: a store keeps it beside the embedding (``service/store/redis.py``).
 
 Raw blocks rather than JSON: a record a third the size, and encoding and decoding that cost
 no per-value Python work (BENCHMARKS.md, "The stored frame record"; ``make bench-scale``

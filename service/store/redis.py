@@ -12,11 +12,11 @@ and session the key's hash tag, so each session lands in a slot of its own choos
 Cluster spreads sessions over its masters. The hash holds the latest prediction, ``created_at``,
 ``updated_at``, ``last`` (the last accepted ``frame_index``), ``n`` (frames appended so far)
 and the window as a ring of T slots: ``r<i>``, the frame's record without its embedding
-(:mod:`service.store.codec`), ``e<i>``, its embedding (``float32``, little-endian), ``i<i>``, its
-``frame_index``, and ``p<i>``, what it was answered. One key a session: Redis expires or evicts a
-session whole. A new frame reads only the ``e`` and ``i`` fields and the latest prediction
-(:meth:`RedisStore.get_window`, one ``HMGET``); the graph and session endpoints read the records
-(:meth:`RedisStore.get`, one ``HGETALL``).
+(:mod:`service.store.codec`), ``e<i>``, its embedding then its shift distance (``float32``,
+little-endian), ``i<i>``, its ``frame_index``, and ``p<i>``, what it was answered. One key a
+session: Redis expires or evicts a session whole. A new frame reads only the ``e`` and ``i``
+fields and the latest prediction (:meth:`RedisStore.get_window`, one ``HMGET``); the graph and
+session endpoints read the records (:meth:`RedisStore.get`, one ``HGETALL``).
 
 Each tenant has an index, ``curve:<sha>:v<layout>.<format>:t:{<tenant>}`` (:func:`index_key`), a
 sorted set of its sessions (the quota and ``GET /v1/sessions``), in the tenant's own slot. Every
@@ -133,9 +133,9 @@ T = TypeVar("T")
 
 CLUSTER_SCHEMES = ("redis+cluster://", "rediss+cluster://")
 SCHEMES = ("redis://", "rediss://", *CLUSTER_SCHEMES)
-# The hash layout (one hash a session, the window a ring of record, embedding, frame index and
-# answer fields).
-LAYOUT_VERSION = 3
+# The hash layout (one hash a session, the window a ring of record, embedding and shift, frame
+# index and answer fields); 4: the embedding field ends with the frame's shift distance.
+LAYOUT_VERSION = 4
 # A redirection (MOVED, ASK, TRYAGAIN) or NOSCRIPT means the script did not run and is resent;
 # this many sends, then 503. A slot moves once per redirection, so two or three suffice.
 _SENDS = 5
@@ -186,10 +186,17 @@ def _prediction(text: str) -> FramePrediction:
     return FramePrediction(int(index), float(probability), float(uncertainty), uncertain == "1")
 
 
-def _bare_frame(frame_index: int, embedding: bytes) -> GraphFrame:
-    """A window frame as a new frame needs it: its index and embedding, no graph."""
-    if len(embedding) % _EMBEDDING.itemsize:
-        raise CodecError(f"an embedding of {len(embedding)} bytes is not float32 values")
+def _cached(field: bytes) -> tuple[np.ndarray, float]:
+    """An ``e<i>`` field: the frame's embedding ``(D,)`` and its shift distance (the last value)."""
+    if not field or len(field) % _EMBEDDING.itemsize:
+        raise CodecError(f"an embedding field of {len(field)} bytes is not float32 values")
+    values = np.frombuffer(field, _EMBEDDING).astype(np.float32, copy=False)
+    return values[:-1], float(values[-1])
+
+
+def _bare_frame(frame_index: int, cached: bytes) -> GraphFrame:
+    """A window frame as a new frame needs it: its index, embedding and shift, no graph."""
+    embedding, shift = _cached(cached)
     return GraphFrame(
         frame_index=frame_index,
         timestamp=None,
@@ -197,22 +204,21 @@ def _bare_frame(frame_index: int, embedding: bytes) -> GraphFrame:
         height=0,
         nodes=np.zeros(0, NODE_DTYPE),
         edges=np.zeros(0, EDGE_DTYPE),
-        embedding=np.frombuffer(embedding, _EMBEDDING).astype(np.float32, copy=False),
+        embedding=embedding,
+        shift=shift,
     )
 
 
 def _frame_fields(frame: GraphFrame) -> tuple[bytes, bytes]:
-    """``(record without the embedding, embedding)``: the two ring fields of one frame."""
+    """``(record without the embedding, embedding then shift)``: two ring fields of a frame."""
     bare = replace(frame, embedding=np.zeros(0, np.float32))
-    return frame_to_bytes(bare), frame.embedding.astype(_EMBEDDING, copy=False).tobytes()
+    cached = np.append(frame.embedding, np.float32(frame.shift)).astype(_EMBEDDING, copy=False)
+    return frame_to_bytes(bare), cached.tobytes()
 
 
-def _frame(record: bytes, embedding: bytes) -> GraphFrame:
-    if len(embedding) % _EMBEDDING.itemsize:
-        raise CodecError(f"an embedding of {len(embedding)} bytes is not float32 values")
-    bare = frame_from_bytes(record)
-    values = np.frombuffer(embedding, _EMBEDDING).astype(np.float32, copy=False)
-    return replace(bare, embedding=values)
+def _frame(record: bytes, cached: bytes) -> GraphFrame:
+    embedding, shift = _cached(cached)
+    return replace(frame_from_bytes(record), embedding=embedding, shift=shift)
 
 
 def _client(url: str, socket_timeout_s: float) -> aioredis.Redis | RedisCluster:

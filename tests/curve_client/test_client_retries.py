@@ -31,7 +31,7 @@ ANSWER = {
     "uncertainty": 0.5,
     "uncertain": False,
     "graph": None,
-    "model": {"name": "curve", "version": "3.0.0"},
+    "model": {"name": "curve", "version": "3.1.0"},
 }
 
 
@@ -66,7 +66,7 @@ def test_429_and_503_are_retried_until_an_answer() -> None:
                     httpx.Response(200, json=ANSWER))  # fmt: skip
     with client(script) as c:
         answer = c.post_frame("s", FRAME)
-    assert answer.frame_index == 3 and answer.model.version == "3.0.0"
+    assert answer.frame_index == 3 and answer.model.version == "3.1.0"
     assert len(script.requests) == 3
     assert all(r.url.path == "/v1/sessions/s/frames" for r in script.requests)
 

@@ -131,7 +131,7 @@ def test_unknown_fields_are_kept_in_extra_and_missing_optional_ones_are_none() -
         "uncertainty": 0.25,
         "uncertain": False,
         "graph": None,
-        "model": {"name": "curve", "version": "3.0.0"},
+        "model": {"name": "curve", "version": "3.1.0"},
         "aleatoric": 0.1,
     }
     decoded = results.FrameResponse.from_json(answer)

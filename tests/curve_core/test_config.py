@@ -56,9 +56,9 @@ def test_shipped_checkpoint_config_is_version_1() -> None:
     )
 
 
-def test_default_config_is_version_3() -> None:
+def test_default_config_is_version_4() -> None:
     c = CurveConfig()
-    assert c.config_version == 3 and c.shift_density
+    assert c.config_version == 4 and c.shift_density and c.shift_features == "input_stats"
     assert (c.calibration_scale, c.calibration_bias) == (1.0, 0.0)
     assert (c.topk_group, c.tau_selection, c.edge_weight, c.graph_from_means) == (
         "target",
@@ -72,8 +72,9 @@ def test_default_config_is_version_3() -> None:
 @pytest.mark.parametrize(
     "overrides",
     [
-        {"config_version": 4},
+        {"config_version": 5},
         {"config_version": 0},
+        {"shift_features": "logits"},
         {"calibration_scale": 0.0},
         {"calibration_scale": float("nan")},
         {"calibration_bias": float("inf")},

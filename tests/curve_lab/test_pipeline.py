@@ -69,7 +69,7 @@ def test_shipped_checkpoint_has_the_documented_keys() -> None:
     assert {"baselines", "ablations", "cue_effect", "shift_decomposition", "health"} <= set(meta)
     assert set(meta["cue_effect"]["sets"]) == {"cue_independent", "cue_always", "cue_never"}
     assert meta["health"]["jaccard"] == pytest.approx(1.0)
-    assert meta["config"]["config_version"] == 3
+    assert meta["config"]["config_version"] == 4
     # the post-hoc outputs: a calibration fitted on validation, the shift score's reference
     assert meta["calibration"]["fitted_on"] == "validation"
     assert meta["config"]["calibration_scale"] == meta["calibration"]["scale"]

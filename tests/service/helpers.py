@@ -141,6 +141,7 @@ def record(index: int, dim: int = 3) -> GraphFrame:
         nodes=node_block(anchors, FrameBoxes.from_frame(Frame(128, 72, detections))),
         edges=edges,
         embedding=np.arange(dim, dtype=np.float32) / 7 + index,
+        shift=0.25 + index / 8,  # exact in float32, as a store keeps it
     )
 
 

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from curve_core.checkpoint import load_checkpoint
-from curve_core.config import LEGACY_V1, LEGACY_V2, CurveConfig
+from curve_core.config import LEGACY_V1, LEGACY_V2, LEGACY_V3, CurveConfig
 from curve_core.graph import edge_blocks
 from curve_core.model import compiled
 from curve_core.model.compiled import InferencePath, pad_nodes, pad_window
@@ -23,7 +23,8 @@ WEIGHTS = Path(__file__).resolve().parents[3] / "weights"
 SHIPPED = sorted(p.stem for p in WEIGHTS.glob("*.json"))
 TOLERANCE = {"rtol": 1e-5, "atol": 1e-5}  # "the same outputs as eager within 1e-5"
 VARIANTS = {
-    "v3": {},
+    "v4": {},
+    "v3": {**LEGACY_V3, "config_version": 3},
     "v2": {**LEGACY_V2, "config_version": 2},
     "v1": LEGACY_V1,
     "no_intervention": {"use_intervention": False},
@@ -55,7 +56,7 @@ def windows(model: CurveModel, lengths: list[int]) -> tuple[torch.Tensor, torch.
 
 def fit_density(model: CurveModel) -> CurveModel:
     if model.density is not None:
-        g = torch.randn(200, model.embedding_dim)
+        g = torch.randn(200, model.shift_feature_dim)
         model.density.fit(g.abs(), (torch.arange(200) % 2).long())
     return model
 
@@ -70,6 +71,9 @@ def assert_same_encoding(got: FrameEncoding, ref: FrameEncoding, exact_pool: boo
     assert torch.equal(got.pooled.sum(-1), ref.pooled.sum(-1))
     for name in ("weight", "score", "sigma"):
         torch.testing.assert_close(getattr(got, name)[:, :n, :n], getattr(ref, name), **TOLERANCE)
+    assert (got.shift is None) == (ref.shift is None)
+    if ref.shift is not None:
+        torch.testing.assert_close(got.shift, ref.shift, **TOLERANCE)
     for a, b in zip(edge_blocks(got), edge_blocks(ref), strict=True):
         assert a[["source", "target", "type"]].tolist() == b[["source", "target", "type"]].tolist()
         for name in ("score", "sigma", "weight"):
@@ -92,7 +96,10 @@ def assert_path_equals_eager(model: CurveModel, path: InferencePath) -> None:
             x, mask = batch(sizes)
             assert_same_encoding(path.encode_frames(x, mask), model.encode_frames(x, mask))
         emb, frame_mask = windows(model, [model.config.window, 1, 3, model.config.window])
-        assert_same_prediction(path.temporal(emb, frame_mask), model.temporal(emb, frame_mask))
+        shift = torch.rand(frame_mask.shape) * frame_mask
+        got, ref = path.temporal(emb, frame_mask, shift), model.temporal(emb, frame_mask, shift)
+        assert_same_prediction(got, ref)
+        assert (ref.shift is not None) == model.has_shift
 
 
 @pytest.mark.parametrize("backend", FAST)
@@ -106,7 +113,7 @@ def test_every_shipped_checkpoint_gives_eagers_outputs(name: str, backend: str) 
 
 def test_the_shipped_checkpoints_cover_every_config_version() -> None:
     versions = {load_checkpoint(WEIGHTS / name).config.config_version for name in SHIPPED}
-    assert versions == {1, 2, 3}
+    assert versions == {1, 2, 4}  # version 3 (the density on g_t): VARIANTS["v3"]
 
 
 @pytest.mark.parametrize("backend", FAST)

@@ -21,7 +21,7 @@ from tests.curve_lab.behaviour.helpers import SHIPPED_CHECKPOINT
 
 # curve-v3 (weights/README.md, "Behavioural suite"): the rows it fails, as measured at shipping.
 KNOWN_FAILURES: dict[str, frozenset[tuple[str, str]]] = {
-    "6e2eb2e491fb96ba0cdbd8828c7a009dfa1542ed8f996e83a981bf6f37742692": frozenset(
+    "5e0b8fb33b81e8b776c227cdd308bd58cb0dd2e7ac1737f01b2c92b116cb63ff": frozenset(
         {
             ("closing_lead > steady_traffic", "AUC"),  # 0.689
             ("closing_lead > passing_vehicle", "AUC"),  # 0.299

@@ -15,7 +15,7 @@ from curve_core.checkpoint import load_checkpoint, save_checkpoint
 from curve_core.model.curve import CurveModel
 from curve_core.uncertain import UncertainRule
 from curve_lab.dataset import SequenceTensors
-from curve_lab.posthoc import frame_embeddings
+from curve_lab.posthoc import frame_shift_features
 from curve_lab.reference import replay_reference
 from service.drift import DriftMonitor
 from service.main import create_app
@@ -36,7 +36,7 @@ def fitted_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     data = SequenceTensors.from_frames(
         windows, [0] * len(windows), model.config.anchors, model.config.window
     )
-    model.density.fit(*frame_embeddings(model, data))
+    model.density.fit(*frame_shift_features(model, data))
     model.set_calibration(0.7, -1.2)
     reference = replay_reference(model, windows, "test-source")
     path = tmp_path_factory.mktemp("weights") / "curve-fitted"

@@ -17,6 +17,7 @@ from service.errors import InvalidInput
 from service.inference.inputs import FrameLimits
 from service.inference.runner import ModelRunner
 from service.inference.worker import WorkerLimits
+from service.records import History
 from service.schemas.common import FrameIn
 from service.settings import Settings
 from tests.edges import frame_edges
@@ -39,7 +40,7 @@ def features(limits: FrameLimits, frames: list[Frame]) -> list[np.ndarray]:
 
 def test_a_batch_of_jobs_equals_each_job_alone(runner: ModelRunner, limits: FrameLimits) -> None:
     jobs = [
-        (features(limits, random_sequence(seed, n)), np.zeros((0, 0)))
+        (features(limits, random_sequence(seed, n)), History.empty())
         for seed, n in ((1, 1), (2, WINDOW), (3, 2))
     ]
     together = runner.compute(jobs)
@@ -60,10 +61,13 @@ def test_cached_history_equals_encoding_the_whole_window(
 ) -> None:
     frames = random_sequence(4, WINDOW + 2)  # longer than T: the oldest frames fall out
     feats = features(limits, frames)
-    (full,) = runner.compute([(feats, np.zeros((0, 0)))])
-    (last,) = runner.compute([(feats[-1:], full.embeddings[:-1])])
+    (full,) = runner.compute([(feats, History.empty())])
+    cached = History(full.embeddings[:-1], full.frame_shifts[:-1])
+    (last,) = runner.compute([(feats[-1:], cached)])
     assert last.probability == pytest.approx(full.probability, abs=1e-6)
     assert last.uncertainty == pytest.approx(full.uncertainty, abs=1e-6)
+    if full.shift_score is not None:
+        assert last.shift_score == pytest.approx(full.shift_score, rel=1e-6)
     uncertainty, probability = model_outputs(runner.model, [frames[-WINDOW:]])
     assert full.probability == pytest.approx(float(probability[0]), abs=1e-5)
     assert full.uncertainty == pytest.approx(float(uncertainty[0]), abs=1e-5)

@@ -11,24 +11,29 @@ from curve_core.checkpoint import load_checkpoint
 from curve_core.features import FrameBoxes
 from service.engine import Engine
 from service.inference.inputs import FrameLimits
-from service.inference.runner import ModelRunner
+from service.inference.runner import Job, ModelRunner
 from service.metrics import ServiceMetrics
+from service.records import History
 from tests.service.helpers import WINDOW, random_sequence
 
 SHIPPED = Path(__file__).resolve().parents[3] / "weights" / "curve-v3"
 
 
-def jobs(runner: ModelRunner) -> list[tuple[list[np.ndarray], np.ndarray]]:
+def jobs(runner: ModelRunner) -> list[Job]:
     limits = FrameLimits(bbox_tolerance=0.02, anchors=runner.config.anchors)
 
     def features(seed: int, n: int) -> list[np.ndarray]:
         return [limits.prepare(FrameBoxes.from_frame(f)).features for f in random_sequence(seed, n)]
 
-    history = np.random.default_rng(0).normal(size=(WINDOW - 1, runner.model.embedding_dim))
+    rng = np.random.default_rng(0)
+    history = History(
+        rng.normal(size=(WINDOW - 1, runner.model.embedding_dim)).astype(np.float32),
+        rng.uniform(0, 2, size=WINDOW - 1).astype(np.float32),
+    )
     return [
-        (features(1, 1), history.astype(np.float32)),
-        (features(2, 3), np.zeros((0, 0))),
-        (features(3, 1), np.zeros((0, 0))),
+        (features(1, 1), history),
+        (features(2, 3), History.empty()),
+        (features(3, 1), History.empty()),
     ]
 
 
@@ -47,6 +52,7 @@ def test_the_runner_picks_the_inference_path_and_equals_eager(
             assert got.shift_score == pytest.approx(want.shift_score, rel=1e-5, abs=1e-5)
         assert got.uncertain == want.uncertain
         np.testing.assert_allclose(got.embeddings, want.embeddings, atol=1e-5)
+        np.testing.assert_allclose(got.frame_shifts, want.frame_shifts, rtol=1e-5, atol=1e-5)
         for a, b in zip(got.edges, want.edges, strict=True):
             for name in ("source", "target", "type"):
                 np.testing.assert_array_equal(a[name], b[name])

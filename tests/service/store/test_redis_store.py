@@ -378,10 +378,12 @@ async def test_a_frame_reads_the_windows_embeddings_not_its_graphs(server: Redis
         assert [f.frame_index for f in lean.frames] == [f.frame_index for f in full.frames]
         for a, b in zip(lean.frames, full.frames, strict=True):
             assert a.embedding.tobytes() == b.embedding.tobytes() and len(a.nodes) == 0
+            assert a.shift == b.shift
         assert (lean.collision_probability, lean.created_at, lean.updated_at) == (
             full.collision_probability, full.created_at, full.updated_at
         )  # fmt: skip
-        assert lean.history(WINDOW).tobytes() == full.history(WINDOW).tobytes()
+        for cached, stored in zip(lean.history(WINDOW), full.history(WINDOW), strict=True):
+            assert cached.tobytes() == stored.tobytes()
         admin, sent_back = server.admin(), []
         for read in (store.get, store.get_window, None):
             before = int(admin.info("stats")["total_net_output_bytes"])
@@ -389,7 +391,7 @@ async def test_a_frame_reads_the_windows_embeddings_not_its_graphs(server: Redis
                 await read("s")
             sent_back.append(int(admin.info("stats")["total_net_output_bytes"]) - before)
         full_b, lean_b = (b - sent_back[2] for b in sent_back[:2])  # less the INFO reply's bytes
-        window_embeddings = WINDOW * full.frames[0].embedding.nbytes
+        window_embeddings = WINDOW * (full.frames[0].embedding.nbytes + 4)  # and the shift
         assert lean_b < window_embeddings + 400 < full_b, sent_back
 
 

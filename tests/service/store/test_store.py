@@ -58,9 +58,10 @@ def test_the_window_keeps_the_last_T_frames_and_their_history() -> None:
     s = state("a", 6, capacity=4)
     assert [f.frame_index for f in s.frames] == [2, 3, 4, 5]
     history = s.history(4)  # what the next frame's window keeps: the last 3
-    np.testing.assert_array_equal(history[:, 0], [3, 4, 5])
-    assert state("b", 1).history(4).shape == (1, 3)
-    assert state("c", 2).history(1).shape[0] == 0
+    np.testing.assert_array_equal(history.embeddings[:, 0], [3, 4, 5])
+    np.testing.assert_array_equal(history.shifts, [f.shift for f in s.frames[1:]])
+    assert state("b", 1).history(4).embeddings.shape == (1, 3)
+    assert state("c", 2).history(1).embeddings.shape[0] == 0
     with pytest.raises(ValueError):
         s.frames[0].embedding[0] = 1.0  # cached embeddings are read-only
 
