@@ -57,8 +57,10 @@ test-fast: check-python lint
 
 # Echo ceiling, the service with and without batching, the naive baseline, model work and the
 # memory of 10,000 sessions, in one run; rewrites the figures in BENCHMARKS.md (about 5 minutes).
+# BASELINE="<commit> ..." adds each commit's service (its code and checkpoint) as a before row.
 bench: $(VENV)/.dev
-	$(BIN)/python -m curve_client.benchmark --out BENCHMARKS.md --json .bench.json
+	$(BIN)/python -m curve_client.benchmark $(if $(BASELINE),--baseline $(BASELINE)) \
+		--out BENCHMARKS.md --json .bench.json
 
 # Two workers vs one over a real Redis (loopback, free port, stopped by PID; apt-get installs it if
 # missing), and a local six-node Redis Cluster: Redis's round trips, CPU and memory per frame and

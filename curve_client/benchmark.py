@@ -11,7 +11,10 @@ Starts each server on a free loopback port in its own process, loads it with the
 (c) the service without batching (``CURVE_BATCH_MAX_SIZE=1``);
 (d) ``naive``: a plain FastAPI handler that recomputes the whole window, no cache;
 then (b) open loop at half its saturating rate (the latency target), (e) model work per frame,
-incremental vs a full-window recompute, and (f) memory of 10,000 sessions with full windows.
+incremental vs a full-window recompute, on the served inference path and on the eager reference,
+and (f) memory of 10,000 sessions with full windows. ``--baseline REF`` runs (b) once more from
+a ``git worktree`` of each ``REF`` given (its code and its shipped checkpoint), in the same
+run, for the before-and-after rows.
 
 The figures replace the section between the ``bench`` markers of ``--out``; the rest of the file
 (the profile notes) is kept.
@@ -26,14 +29,18 @@ import platform
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import asdict, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from curve_client.loadtest import LoadConfig, run
 from curve_client.processes import child_env, free_port, http_ok, running, serve_command
+from curve_client.worktree import worktree
+
+if TYPE_CHECKING:
+    from curve_core.model.compiled import InferencePath
 
 START, END = "<!-- bench:start -->", "<!-- bench:end -->"
 ROOT = Path(__file__).resolve().parent.parent
@@ -60,6 +67,9 @@ def replace_section(current: str | None, section: str, start: str, end: str) -> 
     if found and end in rest:
         return head + section + rest.partition(end)[2]
     return current.rstrip("\n") + "\n\n" + section + "\n"
+
+
+SHIPPED = ROOT / "weights" / "curve-v3"
 
 
 @contextmanager
@@ -89,8 +99,8 @@ def server(kind: str, root: Path = ROOT, **env: str) -> Iterator[tuple[str, int]
         yield url, process.pid
 
 
-def closed_loop(kind: str, load: LoadConfig, **env: str) -> dict[str, Any]:
-    with server(kind, **env) as (url, pid):
+def closed_loop(kind: str, load: LoadConfig, root: Path = ROOT, **env: str) -> dict[str, Any]:
+    with server(kind, root, **env) as (url, pid):
         run(replace(load, url=url, frames=3, prefix="warm"), quiet=True)  # first requests warm up
         return run(replace(load, url=url), server_pids=[pid], quiet=True)
 
@@ -101,50 +111,71 @@ def open_loop(rate: float, load: LoadConfig) -> dict[str, Any]:
         return run(replace(load, url=url, rate=rate), server_pids=[pid], quiet=True)
 
 
-def model_work(repeats: int = 200) -> dict[str, float]:
-    """Median ms of one new frame (encode it, temporal over the window) vs a full recompute."""
+def _median_ms(fn: Callable[[], object], repeats: int) -> float:
     import statistics
 
-    import numpy as np
+    import torch
+
+    samples = []
+    with torch.inference_mode():
+        for _ in range(20):
+            fn()
+        for _ in range(repeats):
+            start = time.perf_counter()
+            fn()
+            samples.append(time.perf_counter() - start)
+    return statistics.median(samples) * 1e3
+
+
+def _window_work(path: InferencePath, feats: list[Any], repeats: int) -> dict[str, Any]:
+    """One new frame then the window's temporal step, against encoding all ``feats``."""
     import torch
 
     from curve_core.batching import pad_features
-    from curve_core.checkpoint import load_checkpoint
-    from curve_core.features import Frame, frame_features
-    from curve_core.frame_json import frame_from_json, synthetic_frame
 
-    torch.set_num_threads(1)
-    checkpoint = load_checkpoint(ROOT / "weights" / "curve-v2")
-    model, t = checkpoint.model.eval(), checkpoint.config.window
-    rng = np.random.default_rng(0)
-    frames: list[Frame] = [frame_from_json(synthetic_frame(rng, i, 10)) for i in range(t)]
-    feats = [frame_features(f, checkpoint.config.anchors) for f in frames]
-    history = torch.randn(1, t, model.embedding_dim)
-    mask = torch.ones(1, t, dtype=torch.bool)
+    t = len(feats)
+    history = torch.randn(1, t, path.model.embedding_dim)
+    shift, mask = torch.zeros(1, t), torch.ones(1, t, dtype=torch.bool)
+    new, window = pad_features(feats[-1:]), pad_features(feats)
 
     def incremental() -> None:
-        x, m = pad_features(feats[-1:])
-        history[0, -1] = model.encode_frames(x, m).embedding[0]
-        model.temporal(history, mask)
+        encoding = path.encode_frames(*new)
+        history[0, -1] = encoding.embedding[0]
+        path.temporal(history, mask, shift if encoding.shift is not None else None)
 
     def full() -> None:
-        x, m = pad_features(feats)
-        model(x[None], m[None], mask)
+        encoding = path.encode_frames(*window)
+        frame_shift = None if encoding.shift is None else encoding.shift[None]
+        path.temporal(encoding.embedding[None], mask, frame_shift)
 
-    def median_ms(fn: Any) -> float:
-        samples = []
-        with torch.inference_mode():
-            for _ in range(20):
-                fn()
-            for _ in range(repeats):
-                start = time.perf_counter()
-                fn()
-                samples.append(time.perf_counter() - start)
-        return statistics.median(samples) * 1e3
+    inc, whole = _median_ms(incremental, repeats), _median_ms(full, repeats)
+    return {"backend": path.backend, "incremental_ms": round(inc, 3),
+            "full_window_ms": round(whole, 3), "ratio": round(whole / inc, 2)}  # fmt: skip
 
-    inc, whole = median_ms(incremental), median_ms(full)
-    return {"incremental_ms": round(inc, 3), "full_window_ms": round(whole, 3),
-            "ratio": round(whole / inc, 2)}  # fmt: skip
+
+def model_work(repeats: int = 200) -> dict[str, dict[str, Any]]:
+    """Median ms of one new frame (encode it, temporal over the window) vs a full recompute
+    (encode the window's T frames, the same temporal step), for the shipped checkpoint on the
+    path the service runs (``InferencePath``, ``CURVE_MODEL_BACKEND``'s default) and on the
+    eager reference."""
+    import numpy as np
+    import torch
+
+    from curve_core.checkpoint import load_checkpoint
+    from curve_core.features import frame_features
+    from curve_core.frame_json import frame_from_json, synthetic_frame
+    from curve_core.model.compiled import InferencePath
+
+    torch.set_num_threads(1)
+    checkpoint = load_checkpoint(SHIPPED)
+    model, t = checkpoint.model.eval(), checkpoint.config.window
+    rng = np.random.default_rng(0)
+    frames = [frame_from_json(synthetic_frame(rng, i, 10)) for i in range(t)]
+    feats = [frame_features(f, checkpoint.config.anchors) for f in frames]
+    return {
+        "served": _window_work(InferencePath(model), feats, repeats),
+        "eager": _window_work(InferencePath(model, "eager"), feats, repeats),
+    }
 
 
 def session_memory(sessions: int) -> dict[str, Any]:
@@ -180,6 +211,17 @@ def markdown(results: dict[str, Any], command: str) -> str:
     cpu = {k: v["server"].get("cpu_ms_per_frame", float("nan")) for k, v in c.items()}
     load = results["load"]
     o, m, mem = results["open"], results["model"], results["memory"]
+    served, eager = m["served"], m["eager"]
+    baseline_rows, baseline_lines = [], []
+    for base in results.get("baselines", []):
+        before, short = base["batched"], base["commit"][:7]
+        baseline_rows.append(_row(f"(b) at `{short}` (before): its code and checkpoint", before))
+        ratio = cpu["batched"] / before["server"].get("cpu_ms_per_frame", float("nan"))
+        speed = batched["throughput_fps"] / before["throughput_fps"]
+        baseline_lines.append(
+            f"- service (b) vs (b) at `{short}`, the same run: CPU per frame {ratio:.2f}x, "
+            f"throughput {speed:.2f}x."
+        )
     lines = [
         START,
         f"Measured by `{command}` on {results['machine']}, {results['date']}.",
@@ -195,24 +237,28 @@ def markdown(results: dict[str, Any], command: str) -> str:
         _row("(b) service, batching on (default)", batched),
         _row("(c) service, batching off", single),
         _row("(d) naive: plain handler, full window, no cache", naive),
+        *baseline_rows,
         "",
         f"- service (b) vs echo: CPU per frame {cpu['batched'] / cpu['echo']:.2f}x the echo's "
         f"(target <= 2x), throughput {batched['throughput_fps'] / echo['throughput_fps']:.2f}x "
-        "(target >= 0.8x).",
+        "(target >= 0.85x).",
+        *baseline_lines,
         f"- service (b) vs naive (d): throughput "
         f"{batched['throughput_fps'] / naive['throughput_fps']:.2f}x, "
         f"CPU per frame {cpu['batched'] / cpu['naive']:.2f}x.",
         f"- open loop at {o['config']['rate']:g} frames/s (half of (b)'s closed-loop rate): "
-        f"p50 {o['latency_ms']['p50']} ms, p99 {o['latency_ms']['p99']} ms (target <= 50), "
+        f"p50 {o['latency_ms']['p50']} ms, p99 {o['latency_ms']['p99']} ms (target <= 25), "
         f"max {o['latency_ms']['max']} ms, errors {o['errors'] or 'none'}; the server's "
         f"histogram: p99 <= {o['server']['p99_ms_le']:g} ms.",
-        f"- model work per frame (shipped checkpoint, 10 detections, T = 10, 1 thread): "
-        f"incremental {m['incremental_ms']} ms, full-window recompute {m['full_window_ms']} ms, "
-        f"{m['ratio']}x (target >= 5x).",
+        f"- model work per frame (shipped checkpoint, 10 detections, T = 10, 1 thread), on the "
+        f"served path ({served['backend']}): incremental {served['incremental_ms']} ms, "
+        f"full-window recompute {served['full_window_ms']} ms, {served['ratio']}x (target >= "
+        f"5x); eager: {eager['incremental_ms']} ms, {eager['full_window_ms']} ms, "
+        f"{eager['ratio']}x.",
         f"- {mem['sessions']} sessions with full windows ({mem['frames_per_session']} frames of "
         f"{mem['detections_per_frame']} detections, posted through the service's path): RSS "
         f"growth {mem['rss_growth_mb']} MB ({mem['rss_per_session_kb']} KB a session; target "
-        f"<= 500 MB); the store's own count {mem['counted_mb']} MB.",
+        f"<= 277.8 MB, the figure before issue 21); the store's own count {mem['counted_mb']} MB.",
         "",
         "Raw figures: `--json`. The machine is shared: compare rows of one run, not runs.",
         END,
@@ -244,6 +290,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--memory-sessions", type=int, default=10_000)
     parser.add_argument("--sweep", action="store_true",
                         help="only sweep the batching settings (prints a table)")  # fmt: skip
+    parser.add_argument("--baseline", nargs="*", default=[], metavar="REF",
+                        help="also run (b) from a worktree of each REF, as a before")  # fmt: skip
     args = parser.parse_args(argv)
     load = LoadConfig(sessions=args.sessions, frames=args.frames, detections=10, processes=2)
     if args.sweep:
@@ -260,6 +308,12 @@ def main(argv: list[str] | None = None) -> int:
     for name, (kind, env) in runs.items():
         sys.stderr.write(f"closed loop: {name}\n")
         results["closed"][name] = closed_loop(kind, load, **env)
+    results["baselines"] = []
+    for ref in args.baseline:
+        with worktree(ref) as (root, commit):
+            sys.stderr.write(f"closed loop: batched at {commit[:12]}\n")
+            before = closed_loop("service", load, root)
+            results["baselines"].append({"commit": commit, "batched": before})
     rate = round(results["closed"]["batched"]["throughput_fps"] / 2, 1)
     sys.stderr.write(f"open loop at {rate} frames/s\n")
     results["open"] = open_loop(rate, replace(load, frames=args.frames * 2))
@@ -267,7 +321,10 @@ def main(argv: list[str] | None = None) -> int:
     results["model"] = model_work()
     sys.stderr.write(f"memory of {args.memory_sessions} sessions\n")
     results["memory"] = session_memory(args.memory_sessions)
-    command = "make bench"
+    refs = " ".join(args.baseline)
+    command = "make bench" + (
+        f' BASELINE="{refs}"' if " " in refs else f" BASELINE={refs}" if refs else ""
+    )
     publish(markdown(results, command), results, args.out, args.json, (START, END))
     return 0
 

@@ -49,6 +49,7 @@ import redis
 from curve_client.benchmark import ROOT, machine, publish, server
 from curve_client.loadtest import LoadConfig, process_cpu_seconds, run
 from curve_client.processes import free_port, running
+from curve_client.worktree import worktree
 from curve_core.checkpoint import read_checkpoint_json
 from curve_core.frame_json import synthetic_frame
 
@@ -803,7 +804,7 @@ def markdown(results: dict[str, Any], command: str) -> str:
         "",
         *_cluster_lines(results, t),
         "The key layout spreads over a Cluster: each session is one hash whose hash tag is "
-        "its tenant and session (`curve:<sha256>:v3.1:{<tenant>/<session>}`), each script "
+        "its tenant and session (`curve:<sha256>:v4.1:{<tenant>/<session>}`), each script "
         "touches one key, passed in `KEYS`, and nothing is shared by all sessions (capacity is "
         "each master's `maxmemory` with `volatile-lru`, the quota a per-tenant index in the "
         'tenant\'s slot: docs/service.md, "Redis"). '
@@ -827,28 +828,6 @@ def command_of(results: dict[str, Any]) -> str:
     if "baseline" in results:
         command += f" --baseline {results['baseline']['commit'][:7]}"
     return command
-
-
-@contextmanager
-def worktree(ref: str) -> Iterator[tuple[Path, str]]:
-    """A detached ``git worktree`` of ``ref`` in a temporary folder; yield it and the commit."""
-    commit = subprocess.run(
-        ["git", "rev-parse", "--verify", f"{ref}^{{commit}}"],
-        cwd=ROOT, capture_output=True, text=True, check=True,
-    ).stdout.strip()  # fmt: skip
-    with tempfile.TemporaryDirectory(prefix="curve-baseline-") as parent:
-        path = Path(parent) / "tree"
-        subprocess.run(
-            ["git", "worktree", "add", "--detach", str(path), commit],
-            cwd=ROOT, capture_output=True, text=True, check=True,
-        )  # fmt: skip
-        try:
-            yield path, commit
-        finally:
-            subprocess.run(
-                ["git", "worktree", "remove", "--force", str(path)],
-                cwd=ROOT, capture_output=True, text=True, check=False,
-            )  # fmt: skip
 
 
 # ---------------------------------------------------------------------------- main
