@@ -286,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="BENCHMARKS.md to update")
     parser.add_argument("--json", type=Path, default=None, help="also write the raw figures")
     parser.add_argument("--sessions", type=int, default=64, help="closed-loop sessions")
-    parser.add_argument("--frames", type=int, default=20, help="frames per session")
+    parser.add_argument("--frames", type=int, default=50, help="frames per session")
     parser.add_argument("--memory-sessions", type=int, default=10_000)
     parser.add_argument("--sweep", action="store_true",
                         help="only sweep the batching settings (prints a table)")  # fmt: skip

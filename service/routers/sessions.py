@@ -10,6 +10,7 @@ from service import use_cases
 from service.deps import EngineDep, FrameBody, FrameContextDep, SessionId, StoreDep
 from service.errors import SessionNotFound
 from service.graphs import frame_graph, window_info, window_stats
+from service.routers.frame_route import FrameRoute
 from service.routers.responses import AUTH, BODY, json_body, problems
 from service.schemas.common import FrameIn, ModelRef
 from service.schemas.sessions import FrameResponse, SessionGraph, SessionInfo
@@ -25,13 +26,6 @@ async def _existing(store: StoreDep, session_id: str) -> SessionState:
     return state
 
 
-@router.post(
-    "/{session_id}/frames",
-    response_model=FrameResponse,
-    summary="Post one frame; get the window's prediction",
-    responses=problems(*AUTH, *BODY, 409, 429, 503),
-    openapi_extra={"requestBody": json_body(FrameIn)},
-)
 async def post_frame(
     session_id: SessionId,
     frame: FrameBody,
@@ -57,6 +51,19 @@ async def post_frame(
         graph=frame_graph(prediction.last, engine.config.anchors) if include_graph else None,
         model=ModelRef(name=engine.name, version=engine.version),
     )
+
+
+# The hot route: FrameRoute answers its plainly valid requests without the dependency solver.
+router.add_api_route(
+    "/{session_id}/frames",
+    post_frame,
+    methods=["POST"],
+    response_model=FrameResponse,
+    summary="Post one frame; get the window's prediction",
+    responses=problems(*AUTH, *BODY, 409, 429, 503),
+    openapi_extra={"requestBody": json_body(FrameIn)},
+    route_class_override=FrameRoute,
+)
 
 
 @router.get(
