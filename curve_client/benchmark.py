@@ -30,7 +30,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -103,6 +103,36 @@ def closed_loop(kind: str, load: LoadConfig, root: Path = ROOT, **env: str) -> d
     with server(kind, root, **env) as (url, pid):
         run(replace(load, url=url, frames=3, prefix="warm"), quiet=True)  # first requests warm up
         return run(replace(load, url=url), server_pids=[pid], quiet=True)
+
+
+ROUNDS = 3  # closed loops of each server, interleaved, when a baseline is compared
+
+
+def interleaved(load: LoadConfig, roots: dict[str, Path], rounds: int) -> dict[str, dict[str, Any]]:
+    """The service of each checkout in ``roots``, all started at once, loaded in turns for
+    ``rounds`` rounds; each one's run of median server CPU per frame.
+
+    In turns, because the server CPU of one closed loop varies by about 10 % with how the
+    frames happen to batch: runs far apart in time compare that noise, not the code.
+    """
+    runs: dict[str, list[dict[str, Any]]] = {name: [] for name in roots}
+    with ExitStack() as servers:
+        started = {
+            name: servers.enter_context(server("service", root)) for name, root in roots.items()
+        }
+        for url, _ in started.values():
+            run(replace(load, url=url, frames=3, prefix="warm"), quiet=True)
+        for k in range(rounds):
+            for name, (url, pid) in started.items():
+                runs[name].append(
+                    run(replace(load, url=url, prefix=f"round{k}"), server_pids=[pid], quiet=True)
+                )
+    return {name: _median_cpu_run(r) for name, r in runs.items()}
+
+
+def _median_cpu_run(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    ordered = sorted(runs, key=lambda r: r["server"].get("cpu_ms_per_frame", float("inf")))
+    return ordered[len(ordered) // 2] | {"rounds": len(runs)}
 
 
 def open_loop(rate: float, load: LoadConfig) -> dict[str, Any]:
@@ -216,11 +246,12 @@ def markdown(results: dict[str, Any], command: str) -> str:
     for base in results.get("baselines", []):
         before, short = base["batched"], base["commit"][:7]
         baseline_rows.append(_row(f"(b) at `{short}` (before): its code and checkpoint", before))
+        rounds = before.get("rounds", 1)
         ratio = cpu["batched"] / before["server"].get("cpu_ms_per_frame", float("nan"))
         speed = batched["throughput_fps"] / before["throughput_fps"]
         baseline_lines.append(
-            f"- service (b) vs (b) at `{short}`, the same run: CPU per frame {ratio:.2f}x, "
-            f"throughput {speed:.2f}x."
+            f"- service (b) vs (b) at `{short}`, the same run (the median of {rounds} turns "
+            f"each): CPU per frame {ratio:.2f}x, throughput {speed:.2f}x."
         )
     lines = [
         START,
@@ -309,10 +340,16 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"closed loop: {name}\n")
         results["closed"][name] = closed_loop(kind, load, **env)
     results["baselines"] = []
-    for ref in args.baseline:
-        with worktree(ref) as (root, commit):
-            sys.stderr.write(f"closed loop: batched at {commit[:12]}\n")
-            before = closed_loop("service", load, root)
+    if args.baseline:
+        with ExitStack() as trees:
+            roots = {"batched": ROOT}
+            for ref in args.baseline:
+                root, commit = trees.enter_context(worktree(ref))
+                roots[commit] = root
+            sys.stderr.write(f"closed loop, interleaved x{ROUNDS}: {', '.join(roots)}\n")
+            medians = interleaved(load, roots, ROUNDS)
+        results["closed"]["batched"] = medians.pop("batched")
+        for commit, before in medians.items():
             results["baselines"].append({"commit": commit, "batched": before})
     rate = round(results["closed"]["batched"]["throughput_fps"] / 2, 1)
     sys.stderr.write(f"open loop at {rate} frames/s\n")

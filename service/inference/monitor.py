@@ -19,19 +19,21 @@ class PredictionMonitor:
 
     def __init__(self, metrics: ServiceMetrics, drift: DriftMonitor) -> None:
         self.metrics, self.drift = metrics, drift
+        # The labelled series, looked up once (``labels()`` costs a lock and a dict per call).
+        self._queue = metrics.inference_duration.labels(stage="queue")
+        self._compute = metrics.inference_duration.labels(stage="compute")
 
     def batch_started(self, queue_waits: Sequence[float]) -> None:
         """A batch left the queue; ``queue_waits`` are its jobs' seconds in the queue."""
-        queue = self.metrics.inference_duration.labels(stage="queue")
         for wait in queue_waits:
-            queue.observe(wait)
+            self._queue.observe(wait)
         self.metrics.batch_size.observe(len(queue_waits))
 
     def queue_depth(self, depth: int) -> None:
         self.metrics.queue_depth.set(depth)
 
     def batch_computed(self, seconds: float) -> None:
-        self.metrics.inference_duration.labels(stage="compute").observe(seconds)
+        self._compute.observe(seconds)
 
     def predicted(self, result: JobResult) -> None:
         self.metrics.frames.inc(len(result.embeddings))

@@ -59,7 +59,7 @@ def test_the_section_states_the_ratios_of_its_own_rows() -> None:
 
 
 def test_a_baseline_adds_its_row_and_the_same_run_comparison() -> None:
-    before = {"commit": "26455a8" + "0" * 33, "batched": _closed(100.0, 5.0)}
+    before = {"commit": "26455a8" + "0" * 33, "batched": _closed(100.0, 5.0) | {"rounds": 3}}
     text = markdown(_results(baselines=[before]), "make bench BASELINE=26455a8")
     assert "| (b) at `26455a8` (before): its code and checkpoint | 100.0 | 5.0 |" in text
-    assert "vs (b) at `26455a8`, the same run: CPU per frame 0.50x, throughput 1.50x" in text
+    assert "the same run (the median of 3 turns each): CPU per frame 0.50x" in text
