@@ -11,9 +11,10 @@ the same one. Only the keys' sha256 digests are kept, and a token is compared wi
 them by :func:`hmac.compare_digest`: equal lengths, so the comparison takes the same time whichever
 key, if any, it matches.
 
-:class:`ApiKeyMiddleware` identifies the tenant of every request to a protected path from
-``X-API-Key: <key>`` or ``Authorization: Bearer <key>`` and answers 401 (with ``WWW-Authenticate``,
-RFC 6750) to a missing or unknown key before the app parses anything. The protected paths are
+:meth:`AccessPolicy.admit` (run by :class:`service.middleware.ServiceMiddleware`) identifies the
+tenant of every request to a protected path from ``X-API-Key: <key>`` or ``Authorization: Bearer
+<key>`` and answers 401 (with ``WWW-Authenticate``, RFC 6750) to a missing or unknown key before
+the app parses anything. The protected paths are
 ``/v1/`` and ``/v2/models`` always, the docs with ``CURVE_PROTECT_DOCS`` (default on) and
 ``/metrics`` with ``CURVE_PROTECT_METRICS`` (default off): see :func:`protected_prefixes`. A request
 to them that carries more than one credential (two ``X-API-Key`` headers, two ``Authorization``
@@ -34,7 +35,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from starlette.types import ASGIApp, Receive, Scope, Send
+from starlette.types import ASGIApp, Scope
 
 from service.errors import BAD_REQUEST, UNAUTHORIZED, problem_response
 from service.settings import Settings
@@ -199,6 +200,22 @@ class AccessPolicy:
     def needs_key(self, path: str) -> bool:
         return path.startswith(self.protected)
 
+    def admit(self, scope: Scope) -> ASGIApp | None:
+        """Set the request's tenant (``scope["state"]["tenant"]``), or return the answer that
+        refuses it on a protected path: 401 without a valid key, 400 for two credentials."""
+        path = scope.get("path", "")
+        try:
+            token = _token(scope)
+        except AmbiguousCredentials as exc:
+            if self.tenants.enabled and self.needs_key(path):
+                return _ambiguous(path, str(exc))
+            token = None  # no key is needed here: the credentials are not read at all
+        tenant = self.tenants.identify(token)
+        if tenant is None and self.needs_key(path):
+            return _unauthorized(path, bool(token))
+        scope.setdefault("state", {})["tenant"] = tenant
+        return None
+
 
 class AmbiguousCredentials(ValueError):
     """A request carries more than one credential: which one counts depends on who reads it."""
@@ -220,33 +237,6 @@ def _token(scope: Scope) -> bytes | None:
     if keys and bearer is not None:
         raise AmbiguousCredentials("both X-API-Key and Authorization: Bearer")
     return keys[0].strip() if keys else bearer
-
-
-class ApiKeyMiddleware:
-    """Set ``request.state.tenant``, or answer 401 on the ``policy``'s protected paths (pure
-    ASGI)."""
-
-    def __init__(self, app: ASGIApp, policy: AccessPolicy) -> None:
-        self.app, self.policy = app, policy
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http":
-            await self.app(scope, receive, send)
-            return
-        path = scope.get("path", "")
-        try:
-            token = _token(scope)
-        except AmbiguousCredentials as exc:
-            if self.policy.tenants.enabled and self.policy.needs_key(path):
-                await _ambiguous(path, str(exc))(scope, receive, send)
-                return
-            token = None  # no key is needed here: the credentials are not read at all
-        tenant = self.policy.tenants.identify(token)
-        if tenant is None and self.policy.needs_key(path):
-            await _unauthorized(path, bool(token))(scope, receive, send)
-            return
-        scope.setdefault("state", {})["tenant"] = tenant
-        await self.app(scope, receive, send)
 
 
 def _unauthorized(path: str, sent: bool) -> ASGIApp:

@@ -177,4 +177,4 @@ async def api_key_schemes(
     bearer: Annotated[HTTPAuthorizationCredentials | None, Security(_bearer)],
 ) -> None:
     """Declares the two ways to send a key in the OpenAPI document. The check itself is
-    :class:`service.auth.ApiKeyMiddleware`'s, before the body is read."""
+    :meth:`service.auth.AccessPolicy.admit`'s, before the body is read."""

@@ -7,7 +7,7 @@ keep-alive clients reconnect, through a load balancer that routes elsewhere once
 the frames of existing sessions are still served.
 When uvicorn starts its shutdown (on the event loop, within 0.1 s) it calls :meth:`Drain.begin`:
 every request in flight, and any accepted later, must be answered by the drain deadline,
-``CURVE_SHUTDOWN_GRACE_S`` after the signal. :class:`service.middleware.DrainMiddleware` holds
+``CURVE_SHUTDOWN_GRACE_S`` after the signal. :class:`service.middleware.ServiceMiddleware` holds
 each request's cut-off and answers 503 problem+json to one still unanswered then, before
 uvicorn's own cut-off would send a text/plain 500.
 """

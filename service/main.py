@@ -15,18 +15,13 @@ from fastapi.openapi.utils import get_openapi
 from fastapi.routing import APIRoute
 from pydantic.json_schema import models_json_schema
 
-from service.auth import AccessPolicy, ApiKeyMiddleware
+from service.auth import AccessPolicy
 from service.deps import api_key_schemes
 from service.drain import Drain
 from service.engine import Engine
 from service.errors import PROBLEM_MEDIA_TYPE, install_error_handlers
 from service.metrics import ServiceMetrics
-from service.middleware import (
-    BodyLimitMiddleware,
-    ConcurrencyLimitMiddleware,
-    DrainMiddleware,
-    MetricsMiddleware,
-)
+from service.middleware import ServiceMiddleware
 from service.routers import API_ROUTERS, OPEN_ROUTERS
 from service.routers.responses import BODY_MODELS
 from service.settings import Settings, get_settings
@@ -167,19 +162,16 @@ def create_app(
     app.state.engine = app.state.store = None
     app.state.drain = drain = Drain()  # begun by the serve command on SIGTERM
     install_error_handlers(app)
-    # Innermost first (each one added wraps the ones before): the key is checked before the body
-    # is read; metrics see every answer but the concurrency limit's, which counts its own.
-    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
-    app.add_middleware(ApiKeyMiddleware, policy=AccessPolicy.from_settings(settings))
+    # One layer: the concurrency limit, metrics, the drain, the key (before the body is read),
+    # the body (service/middleware.py has the order and why).
     app.add_middleware(
-        DrainMiddleware, drain=drain, retry_after_s=settings.retry_after_s, metrics=metrics
-    )
-    app.add_middleware(MetricsMiddleware, metrics=metrics)
-    app.add_middleware(
-        ConcurrencyLimitMiddleware,
+        ServiceMiddleware,
         limit=settings.limit_concurrency,
         retry_after_s=settings.retry_after_s,
         metrics=metrics,
+        drain=drain,
+        policy=AccessPolicy.from_settings(settings),
+        max_bytes=settings.max_body_bytes,
     )
     for router in API_ROUTERS:
         app.include_router(router, dependencies=[Depends(api_key_schemes)])

@@ -20,14 +20,14 @@ WebSockets: an ``Upgrade`` request is served as plain HTTP):
   closed, so idle connections can never lock a request out) and a lingering close after a last
   answer (:class:`LingeringTransport`);
 - the concurrency limit counts requests in flight, not connections
-  (:class:`service.middleware.ConcurrencyLimitMiddleware`);
+  (:class:`service.middleware.ServiceMiddleware`);
 - :class:`DrainingServer`: on SIGTERM, :class:`service.drain.Drain` starts at once (readiness
   503, no new session, every answer closes its connection); the listener stays open for
   ``CURVE_SHUTDOWN_LAME_DUCK_S``, then :func:`close_listeners` closes it without resetting a
   connection the kernel completed (new handshakes are refused first, those under way finish, and
   the accept queue is served); a connection with no request in progress gets
   :data:`DRAIN_IDLE_S` for a request already on its way. Every request is answered by
-  ``CURVE_SHUTDOWN_GRACE_S`` after the signal (:class:`service.middleware.DrainMiddleware`);
+  ``CURVE_SHUTDOWN_GRACE_S`` after the signal (:class:`service.middleware.ServiceMiddleware`);
   uvicorn's own timeout is a backstop after it.
 
 Several workers (``CURVE_WORKERS`` > 1, allowed with a shared session store only: the settings

@@ -32,13 +32,7 @@ from tests.service.helpers import frame_json, random_sequence
 
 DOC = Path(__file__).resolve().parents[3] / "docs" / "architecture.md"
 
-MIDDLEWARE = [
-    "ConcurrencyLimitMiddleware",
-    "MetricsMiddleware",
-    "DrainMiddleware",
-    "ApiKeyMiddleware",
-    "BodyLimitMiddleware",
-]
+MIDDLEWARE = ["ServiceMiddleware"]
 DEPENDENCIES = {
     "/v1/sessions/{session_id}/frames": ["api_key_schemes", "frame_body", "frame_context"],
     "/v1/predict": ["api_key_schemes", "window_body", "get_engine", "get_deadline"],

@@ -19,7 +19,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from service.main import create_app
-from service.middleware import ConcurrencyLimitMiddleware
+from service.middleware import ServiceMiddleware
 from service.server import (
     BACKSTOP_S,
     ConnectionPool,
@@ -50,10 +50,10 @@ def test_the_serve_command_hands_the_limits_to_uvicorn(make_settings) -> None:
     app = create_app(settings)
     config = uvicorn_config(app, settings)
     assert config.timeout_keep_alive == 3
-    # Requests in flight are the app's (ConcurrencyLimitMiddleware): uvicorn's own limit would
+    # Requests in flight are the app's (ServiceMiddleware): uvicorn's own limit would
     # count open connections too.
     assert config.limit_concurrency is None
-    limiter = next(m for m in app.user_middleware if m.cls is ConcurrencyLimitMiddleware)
+    limiter = next(m for m in app.user_middleware if m.cls is ServiceMiddleware)
     assert limiter.kwargs["limit"] == 77 and limiter.kwargs["retry_after_s"] == 5
     assert config.timeout_lame_duck == 0  # DrainingServer runs its own, then closes the listener
     assert config.timeout_graceful_shutdown == 12 - 2 + BACKSTOP_S
