@@ -180,9 +180,10 @@ class CurveModel(nn.Module):
     def frame_shift(self, x: Tensor, node_mask: Tensor, embedding: Tensor) -> Tensor | None:
         """Each frame's distance from the training frames ``(F,)``; ``None`` without a fitted
         density."""
-        if self.density is None or not self.has_shift:
+        density = self.density
+        if density is None or not bool(density.fitted):
             return None
-        return self.density(self.shift_features(x, node_mask, embedding))
+        return density(self.shift_features(x, node_mask, embedding))
 
     def encode_frames(self, x: Tensor, node_mask: Tensor) -> FrameEncoding:
         """Encode frames independently into graph embeddings, their kept edges and each
