@@ -99,8 +99,8 @@ def server(kind: str, root: Path = ROOT, **env: str) -> Iterator[tuple[str, int]
         yield url, process.pid
 
 
-def closed_loop(kind: str, load: LoadConfig, root: Path = ROOT, **env: str) -> dict[str, Any]:
-    with server(kind, root, **env) as (url, pid):
+def closed_loop(kind: str, load: LoadConfig, **env: str) -> dict[str, Any]:
+    with server(kind, **env) as (url, pid):
         run(replace(load, url=url, frames=3, prefix="warm"), quiet=True)  # first requests warm up
         return run(replace(load, url=url), server_pids=[pid], quiet=True)
 
@@ -336,6 +336,8 @@ def main(argv: list[str] | None = None) -> int:
         "unbatched": ("service", {"CURVE_BATCH_MAX_SIZE": "1"}),
         "naive": ("naive", {}),
     }
+    if args.baseline:  # (b) is run in turns with the baselines below
+        del runs["batched"]
     for name, (kind, env) in runs.items():
         sys.stderr.write(f"closed loop: {name}\n")
         results["closed"][name] = closed_loop(kind, load, **env)
